@@ -1,0 +1,204 @@
+"""The BRDF protocol and the machinery every model shares.
+
+A model subclasses :class:`BRDF` and implements :meth:`BRDF._eval_rows`, which receives
+C-contiguous float64 arrays ``wi``, ``wo`` of shape (M, 3) and writes f_r into ``out`` of
+shape (M, C).  :meth:`BRDF.eval` validates the directions once, broadcasts the leading axes
+and feeds the kernel in bounded chunks when the inputs do not share one shape, so the only
+large allocation is the output itself.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.errors import DirectionError, ParameterError
+from sim.numerics import first_invalid_direction
+
+#: Directions may be off unit length by at most this much (float32 input within it is fine).
+UNIT_TOLERANCE = 1e-5
+
+#: Rows per chunk when inputs must be gathered through broadcasting.
+CHUNK_ROWS = 1 << 16
+
+
+def as_directions(w: ArrayLike, name: str) -> NDArray[np.float64]:
+    """Validate a direction array and return it as float64 of shape ``(..., 3)``.
+
+    Raises
+    ------
+    DirectionError
+        Wrong shape, a non-finite entry, or a length off 1 by more than
+        :data:`UNIT_TOLERANCE`; the message names the argument and the first bad index.
+    """
+    arr = np.asarray(w)
+    if arr.dtype.kind not in "fiu":
+        raise DirectionError(f"{name} must be a real numeric array; got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise DirectionError(f"{name} must have shape (..., 3); got shape {arr.shape}")
+    flat = np.ascontiguousarray(arr).reshape(-1, 3)
+    bad = first_invalid_direction(flat, UNIT_TOLERANCE)
+    if bad >= 0:
+        index = np.unravel_index(bad, arr.shape[:-1]) if arr.ndim > 1 else ()
+        v = flat[bad]
+        raise DirectionError(
+            f"{name}{list(index)} = {v.tolist()} is not a finite unit vector "
+            f"(length must be 1 within {UNIT_TOLERANCE:g}; got {float(np.sqrt(v @ v)):.9g})"
+        )
+    return arr
+
+
+def _gather(w: NDArray, shape: tuple[int, ...], flat_index: NDArray) -> NDArray:
+    """Rows of ``w`` (broadcast to ``shape + (3,)``) at flat indices of ``shape``, contiguous."""
+    lead = w.shape[:-1]
+    w_b = w.reshape((1,) * (len(shape) - len(lead)) + w.shape)
+    multi = np.unravel_index(flat_index, shape) if shape else ()
+    idx = tuple(m if s > 1 else 0 for m, s in zip(multi, w_b.shape[:-1]))
+    return np.ascontiguousarray(w_b[idx])
+
+
+def eval_pairs(
+    kernel: Callable[[NDArray, NDArray, NDArray], None],
+    wi: NDArray,
+    wo: NDArray,
+    channels: int,
+) -> NDArray[np.float64]:
+    """Apply a row kernel to broadcast direction pairs.
+
+    Parameters
+    ----------
+    kernel : callable
+        ``kernel(wi_rows, wo_rows, out_rows)`` on (M, 3), (M, 3), (M, C) float64 arrays.
+    wi, wo : ndarray, shape (..., 3)
+        Validated directions.
+    channels : int
+        C, the size of the output's last axis.
+
+    Returns
+    -------
+    ndarray, shape ``broadcast(wi.shape[:-1], wo.shape[:-1]) + (C,)``
+    """
+    try:
+        shape = np.broadcast_shapes(wi.shape[:-1], wo.shape[:-1])
+    except ValueError:
+        raise DirectionError(
+            f"wi and wo leading shapes {wi.shape[:-1]} and {wo.shape[:-1]} do not broadcast"
+        ) from None
+    out = np.empty(shape + (channels,), dtype=np.float64)
+    rows = out.reshape(-1, channels)
+    if wi.shape == wo.shape:
+        kernel(np.ascontiguousarray(wi).reshape(-1, 3), np.ascontiguousarray(wo).reshape(-1, 3), rows)
+        return out
+    total = rows.shape[0]
+    for start in range(0, total, CHUNK_ROWS):
+        index = np.arange(start, min(start + CHUNK_ROWS, total))
+        kernel(_gather(wi, shape, index), _gather(wo, shape, index), rows[start : start + index.size])
+    return out
+
+
+class BRDF:
+    """Base class of every BRDF: ``eval(wi, wo)`` returns f_r in 1/sr without the cosine.
+
+    Attributes
+    ----------
+    channels : int
+        Number of output channels C (1, 3 for RGB, or one per wavelength).
+    wavelengths_nm : tuple of float or None
+        Wavelength each channel stands for, when known.
+    is_delta : bool
+        True for ideal specular models (their ``eval`` is 0 off the delta; the instrument's
+        aperture model measures them).
+    is_reciprocal : bool
+        True when f(wi, wo) = f(wo, wi) holds for the model.
+    conserves_energy : bool
+        True when the directional albedo never exceeds 1 for valid parameters.
+    """
+
+    channels: int = 1
+    wavelengths_nm: tuple[float, ...] | None = None
+    is_delta: bool = False
+    is_reciprocal: bool = True
+    conserves_energy: bool = True
+
+    def eval(self, wi: ArrayLike, wo: ArrayLike) -> NDArray[np.float64]:
+        """Evaluate f_r(wi, wo) in 1/sr.
+
+        Parameters
+        ----------
+        wi, wo : array_like, shape (..., 3)
+            Unit directions toward the light and toward the detector (local frame, z =
+            normal).  Leading axes broadcast.
+
+        Returns
+        -------
+        ndarray, shape ``broadcast(wi.shape[:-1], wo.shape[:-1]) + (channels,)``, float64
+            Zero where either direction is at or below the horizon.  Never NaN or Inf.
+
+        Raises
+        ------
+        DirectionError
+            Bad shapes, non-finite entries, or directions off unit length by more than 1e-5.
+        """
+        wi = as_directions(wi, "wi")
+        wo = as_directions(wo, "wo")
+        return eval_pairs(self._eval_rows, wi, wo, self.channels)
+
+    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        raise NotImplementedError
+
+    def __call__(self, wi: ArrayLike, wo: ArrayLike) -> NDArray[np.float64]:
+        return self.eval(wi, wo)
+
+
+def channel_array(name: str, value: ArrayLike, lo: float = 0.0, hi: float = np.inf) -> NDArray[np.float64]:
+    """Validate a per-channel parameter (scalar or sequence) into a 1-D float64 array.
+
+    Raises
+    ------
+    ParameterError
+        Non-numeric, non-finite, empty, multi-dimensional, or outside ``[lo, hi]``.
+    """
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number or a list of numbers; got {value!r}") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ParameterError(f"{name} must be a number or a flat list of numbers; got shape {arr.shape}")
+    bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
+    if np.any(bad):
+        raise ParameterError(f"{name} must lie in [{lo:g}, {hi:g}]; got {arr.tolist()}")
+    return arr.copy()
+
+
+def scalar_param(name: str, value: object, lo: float, hi: float = np.inf, lo_open: bool = False) -> float:
+    """Validate one scalar parameter in ``[lo, hi]`` (or ``(lo, hi]`` with ``lo_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterError(f"{name} must be a number; got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v > hi or v < lo or (lo_open and v == lo):
+        bracket = "(" if lo_open else "["
+        raise ParameterError(f"{name} must lie in {bracket}{lo:g}, {hi:g}]; got {v!r}")
+    return v
+
+
+def common_channels(named: Sequence[tuple[str, NDArray]]) -> int:
+    """The channel count shared by several per-channel arrays (length 1 broadcasts).
+
+    Raises
+    ------
+    ParameterError
+        When two arrays have different lengths greater than 1.
+    """
+    sizes = {name: arr.shape[0] for name, arr in named}
+    counts = {s for s in sizes.values() if s != 1}
+    if len(counts) > 1:
+        raise ParameterError(f"per-channel parameters disagree in length: {sizes}")
+    return counts.pop() if counts else 1
+
+
+def broadcast_channels(arr: NDArray, channels: int) -> NDArray[np.float64]:
+    """Repeat a length-1 per-channel array to ``channels`` entries (contiguous copy)."""
+    return np.ascontiguousarray(np.broadcast_to(arr, (channels,)), dtype=np.float64)

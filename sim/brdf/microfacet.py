@@ -1,0 +1,193 @@
+"""Microfacet BRDFs: a distribution object composed with a free Fresnel term.
+
+f_r(wi, wo) = D(h) G(wi, wo) F(wi·h) / (4 cosθi cosθo)   (Cook & Torrance 1982 Eq. 2 with
+the 1/4 of Walter et al. 2007 Eq. 20), h = (wi + wo)/|wi + wo|.
+
+:class:`Distribution` holds the normal distribution (GGX, Beckmann or Blinn, isotropic or
+anisotropic) and its masking mode; :class:`Microfacet` composes it with a
+:class:`sim.fresnel.Fresnel`.  Cook-Torrance is ``Microfacet`` with the Blinn distribution
+and V-groove masking (:func:`cook_torrance`).
+
+The whole evaluation is one numba kernel per call (threads over rows with ``prange``), so
+an RGB GGX conductor evaluates directly into the output array.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.brdf.base import BRDF, as_directions, broadcast_channels, scalar_param
+from sim.brdf.distributions import (
+    BLINN, DISTRIBUTION_CODES, MASK_CORRELATED, MASK_SEPARABLE, MASK_VGROOVE, MASKING_CODES,
+    distribution_d, masking_over_cosines, smith_lambda,
+)
+from sim.errors import ParameterError
+from sim.fresnel import Fresnel, fresnel_scalar
+from sim.numerics import JIT, njit, prange
+
+#: Smallest roughness accepted (α); below it use the delta mirror.
+ALPHA_MIN = 1e-7
+#: Largest Blinn exponent accepted.
+EXPONENT_MAX = 1e9
+
+
+@njit(parallel=True, **JIT)
+def _microfacet_rows(wi, wo, kind, mask, px, py, fkind, p0, p1, scale, out):
+    channels = out.shape[1]
+    for r in prange(wi.shape[0]):
+        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
+        ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
+        if iz <= 0.0 or oz <= 0.0:
+            for c in range(channels):
+                out[r, c] = 0.0
+            continue
+        hx, hy, hz = ix + ox, iy + oy, iz + oz
+        inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+        hx *= inv
+        hy *= inv
+        hz *= inv
+        cos_d = min(ix * hx + iy * hy + iz * hz, 1.0)
+        d = distribution_d(kind, hx, hy, hz, px, py)
+        g = masking_over_cosines(mask, kind, ix, iy, iz, ox, oy, oz, hz, cos_d, px, py)
+        base = 0.25 * d * g
+        for c in range(channels):
+            out[r, c] = scale[c] * base * fresnel_scalar(fkind, cos_d, p0[c], p1[c])
+
+
+@njit(**JIT)
+def _d_rows(h, kind, px, py, out):
+    for r in range(h.shape[0]):
+        out[r] = distribution_d(kind, h[r, 0], h[r, 1], h[r, 2], px, py)
+
+
+@njit(**JIT)
+def _lambda_rows(w, kind, px, py, out):
+    for r in range(w.shape[0]):
+        out[r] = smith_lambda(kind, w[r, 0], w[r, 1], w[r, 2], px, py)
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """A microfacet normal distribution with its masking-shadowing mode.
+
+    Parameters
+    ----------
+    name : {"ggx", "beckmann", "blinn"}
+    px, py : float
+        Roughness αx, αy in [1e-7, 10] for GGX and Beckmann; cosine-power exponents ex, ey
+        in [0, 1e9] for Blinn.
+    masking : {"smith-separable", "smith-correlated", "v-groove"}
+    """
+
+    name: str
+    px: float
+    py: float
+    masking: str = "smith-correlated"
+
+    def __post_init__(self) -> None:
+        if self.name not in DISTRIBUTION_CODES:
+            raise ParameterError(f"distribution must be one of {sorted(DISTRIBUTION_CODES)}; got {self.name!r}")
+        if self.masking not in MASKING_CODES:
+            raise ParameterError(f"masking must be one of {sorted(MASKING_CODES)}; got {self.masking!r}")
+        if self.name == "blinn":
+            scalar_param("exponent", self.px, 0.0, EXPONENT_MAX)
+            scalar_param("exponent", self.py, 0.0, EXPONENT_MAX)
+        else:
+            scalar_param("alpha", self.px, ALPHA_MIN, 10.0)
+            scalar_param("alpha", self.py, ALPHA_MIN, 10.0)
+        object.__setattr__(self, "px", float(self.px))
+        object.__setattr__(self, "py", float(self.py))
+
+    @property
+    def kind(self) -> int:
+        return DISTRIBUTION_CODES[self.name]
+
+    @property
+    def mask(self) -> int:
+        return MASKING_CODES[self.masking]
+
+    @property
+    def is_isotropic(self) -> bool:
+        return self.px == self.py
+
+    def D(self, h: ArrayLike) -> NDArray[np.float64]:
+        """Distribution of normals D(h) in 1/sr, ``(..., 3) -> (...)``."""
+        h = as_directions(h, "h")
+        out = np.empty(h.shape[:-1])
+        _d_rows(np.ascontiguousarray(h).reshape(-1, 3), self.kind, self.px, self.py, out.reshape(-1))
+        return out
+
+    def Lambda(self, w: ArrayLike) -> NDArray[np.float64]:
+        """Smith Λ(w), ``(..., 3) -> (...)`` (inf at and below the horizon)."""
+        w = as_directions(w, "w")
+        out = np.empty(w.shape[:-1])
+        _lambda_rows(np.ascontiguousarray(w).reshape(-1, 3), self.kind, self.px, self.py, out.reshape(-1))
+        return out
+
+    def G1(self, w: ArrayLike) -> NDArray[np.float64]:
+        """Smith masking G1(w) = 1 / (1 + Λ(w)), ``(..., 3) -> (...)``."""
+        return 1.0 / (1.0 + self.Lambda(w))
+
+
+def _check_channels(fresnel: Fresnel, scale: NDArray) -> int:
+    counts = {fresnel.channels, scale.shape[0]} - {1}
+    if len(counts) > 1:
+        raise ParameterError(f"fresnel has {fresnel.channels} channels but scale has {scale.shape[0]}")
+    return counts.pop() if counts else 1
+
+
+class Microfacet(BRDF):
+    """Microfacet reflection BRDF, D G F / (4 cosθi cosθo).
+
+    Parameters
+    ----------
+    distribution : Distribution
+        Normal distribution and masking.
+    fresnel : Fresnel
+        Fresnel term evaluated at the angle between wi and h.
+    scale : array_like, optional
+        Per-channel factor k_s in [0, 1] (default 1).
+
+    Notes
+    -----
+    Energy: with F <= 1 and Smith masking the albedo is <= 1 (single scattering only).  The
+    V-groove masking of Cook-Torrance does not bound the albedo by 1 for rough Blinn lobes
+    at grazing incidence, so ``conserves_energy`` is False there.
+
+    References
+    ----------
+    R. Cook and K. Torrance, "A Reflectance Model for Computer Graphics", ACM TOG 1(1), 1982.
+    B. Walter et al., "Microfacet Models for Refraction through Rough Surfaces", EGSR 2007.
+    """
+
+    def __init__(self, distribution: Distribution, fresnel: Fresnel | None = None, scale: ArrayLike = 1.0) -> None:
+        from sim.brdf.base import channel_array
+
+        self.distribution = distribution
+        self.fresnel = fresnel if fresnel is not None else Fresnel.none()
+        scale_arr = channel_array("ks", scale, 0.0, 1.0)
+        self.channels = _check_channels(self.fresnel, scale_arr)
+        self._p0 = broadcast_channels(self.fresnel.p0, self.channels)
+        self._p1 = broadcast_channels(self.fresnel.p1, self.channels)
+        self._scale = broadcast_channels(scale_arr, self.channels)
+        self.conserves_energy = distribution.mask != MASK_VGROOVE
+
+    def __repr__(self) -> str:
+        d = self.distribution
+        return f"Microfacet({d.name}, px={d.px:g}, py={d.py:g}, masking={d.masking}, fresnel={self.fresnel.label})"
+
+    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        d = self.distribution
+        _microfacet_rows(wi, wo, d.kind, d.mask, d.px, d.py, self.fresnel.kind, self._p0, self._p1, self._scale, out)
+
+
+def cook_torrance(exponent: float, fresnel: Fresnel | None = None, scale: ArrayLike = 1.0) -> Microfacet:
+    """Cook-Torrance: Blinn D (e+2)/2π cos^e θh, V-groove G, Fresnel, / (4 cosθi cosθo)."""
+    return Microfacet(Distribution("blinn", exponent, exponent, "v-groove"), fresnel, scale)
+
+
+__all__ = ["Distribution", "Microfacet", "cook_torrance", "BLINN", "MASK_CORRELATED", "MASK_SEPARABLE", "MASK_VGROOVE"]

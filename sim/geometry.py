@@ -1,0 +1,185 @@
+"""Direction geometry in the local shading frame.
+
+Conventions (``shared/DESIGN.md``): z is the macroscopic surface normal, x the tangent
+(anisotropy axis), y = z × x.  Directions are unit vectors pointing *away* from the surface;
+θ is measured from +z, φ from +x toward +y.  Every function is vectorized over leading axes:
+direction arrays have shape ``(..., 3)`` and angle arrays shape ``(...)``; leading axes
+broadcast against each other.
+
+Angles are computed with ``atan2`` of a sine-like and a cosine-like quantity, never with
+``arccos``, so they keep full relative precision at θ = 0 and θ = π/2.
+
+References
+----------
+S. Rusinkiewicz, "A New Change of Variables for Efficient BRDF Representation",
+Eurographics Workshop on Rendering, 1998 (half/difference angles, Sec. 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.errors import DirectionError
+
+Array = NDArray[np.float64]
+
+NORMAL = np.array([0.0, 0.0, 1.0])
+
+
+def _vec(w: ArrayLike, name: str) -> Array:
+    """Return ``w`` as a float array of shape ``(..., 3)`` or raise :class:`DirectionError`."""
+    arr = np.asarray(w, dtype=np.float64)
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise DirectionError(f"{name} must have shape (..., 3); got shape {arr.shape}")
+    return arr
+
+
+def dot(a: ArrayLike, b: ArrayLike) -> Array:
+    """Dot product over the last axis: ``(..., 3), (..., 3) -> (...)``."""
+    a, b = _vec(a, "a"), _vec(b, "b")
+    return np.einsum("...i,...i->...", a, b)
+
+
+def normalize(v: ArrayLike) -> Array:
+    """Scale vectors ``(..., 3)`` to unit length.
+
+    Raises
+    ------
+    DirectionError
+        If any vector has zero or non-finite length.
+    """
+    v = _vec(v, "v")
+    norm = np.sqrt(np.einsum("...i,...i->...", v, v))
+    if not np.all(np.isfinite(norm)) or np.any(norm == 0.0):
+        raise DirectionError("cannot normalize a zero-length or non-finite vector")
+    return v / norm[..., None]
+
+
+def spherical_to_cartesian(theta: ArrayLike, phi: ArrayLike) -> Array:
+    """Unit direction from polar angle θ and azimuth φ (radians): ``(...), (...) -> (..., 3)``."""
+    theta = np.asarray(theta, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    sin_t = np.sin(theta)
+    return np.stack(np.broadcast_arrays(sin_t * np.cos(phi), sin_t * np.sin(phi), np.cos(theta)), axis=-1)
+
+
+def cartesian_to_spherical(w: ArrayLike) -> tuple[Array, Array]:
+    """Polar angle θ in [0, π] and azimuth φ in [0, 2π) of directions ``(..., 3)``.
+
+    φ is 0 where it is undefined (on the z axis).
+    """
+    w = _vec(w, "w")
+    rho = np.hypot(w[..., 0], w[..., 1])
+    theta = np.arctan2(rho, w[..., 2])
+    phi = np.mod(np.arctan2(w[..., 1], w[..., 0]), 2.0 * np.pi)
+    # mod can return exactly 2π for tiny negative inputs; fold it back to 0.
+    phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)
+    return theta, phi
+
+
+def reflect(w: ArrayLike, n: ArrayLike = NORMAL) -> Array:
+    """Mirror ``w`` about the unit normal ``n``: ``2 (w·n) n - w``, shapes ``(..., 3)``."""
+    w, n = _vec(w, "w"), _vec(n, "n")
+    return 2.0 * np.einsum("...i,...i->...", w, n)[..., None] * n - w
+
+
+def refract(w: ArrayLike, eta: ArrayLike, n: ArrayLike = NORMAL) -> tuple[Array, NDArray[np.bool_]]:
+    """Refract ``w`` (pointing away from the surface, on the side ``n`` points to) by Snell's law.
+
+    Parameters
+    ----------
+    w : array_like, shape (..., 3)
+        Unit incident direction, pointing away from the surface.
+    eta : array_like, shape (...)
+        Relative index n_transmitted / n_incident.  ``eta < 1`` can give total internal
+        reflection.
+    n : array_like, shape (..., 3)
+        Unit normal on the incident side.
+
+    Returns
+    -------
+    wt : ndarray, shape (..., 3)
+        Transmitted unit direction (pointing away from the surface on the far side); the
+        mirror direction where total internal reflection occurs.
+    tir : ndarray of bool, shape (...)
+        True where total internal reflection occurs.
+    """
+    w, n = _vec(w, "w"), _vec(n, "n")
+    eta = np.asarray(eta, dtype=np.float64)
+    cos_i = np.einsum("...i,...i->...", w, n)
+    sin2_i = np.maximum(0.0, 1.0 - cos_i * cos_i)
+    sin2_t = sin2_i / (eta * eta)
+    tir = sin2_t >= 1.0
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin2_t))
+    wt = -w / eta[..., None] + (cos_i / eta - cos_t)[..., None] * n
+    wt = np.where(tir[..., None], reflect(w, n), wt)
+    return wt, tir
+
+
+def half_vector(wi: ArrayLike, wo: ArrayLike) -> Array:
+    """Normalized half vector of ``wi`` and ``wo``, shapes broadcast ``(..., 3)``.
+
+    Where ``wi = -wo`` the half vector is undefined; the normal (0, 0, 1) is returned there.
+    """
+    s = _vec(wi, "wi") + _vec(wo, "wo")
+    norm = np.sqrt(np.einsum("...i,...i->...", s, s))
+    safe = norm > 0.0
+    h = s / np.where(safe, norm, 1.0)[..., None]
+    return np.where(safe[..., None], h, NORMAL)
+
+
+def rotate_about_normal(w: ArrayLike, angle: ArrayLike) -> Array:
+    """Rotate directions ``(..., 3)`` by ``angle`` (radians, ``(...)``) about +z (counter-clockwise)."""
+    w = _vec(w, "w")
+    angle = np.asarray(angle, dtype=np.float64)
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack(np.broadcast_arrays(c * x - s * y, s * x + c * y, z), axis=-1)
+
+
+def _rotate_about_y(w: Array, angle: Array) -> Array:
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack(np.broadcast_arrays(c * x + s * z, y, -s * x + c * z), axis=-1)
+
+
+def to_half_diff(wi: ArrayLike, wo: ArrayLike) -> tuple[Array, Array, Array, Array]:
+    """Rusinkiewicz (1998) half/difference angles of direction pairs.
+
+    Parameters
+    ----------
+    wi, wo : array_like, shape (..., 3)
+        Unit directions toward the light and the detector; leading axes broadcast.
+
+    Returns
+    -------
+    theta_h, phi_h, theta_d, phi_d : ndarray, shape (...)
+        θh ∈ [0, π/2] for directions above the surface, φh ∈ [0, 2π), θd ∈ [0, π/2],
+        φd ∈ [0, 2π).  Where an azimuth is undefined (θh = 0 or θd = 0) it is set to 0, and
+        :func:`from_half_diff` maps the result back to the same pair.
+
+    Notes
+    -----
+    The difference vector is ``d = R_y(-θh) R_z(-φh) wi`` (Rusinkiewicz 1998, Sec. 3).
+    """
+    wi, wo = _vec(wi, "wi"), _vec(wo, "wo")
+    h = half_vector(wi, wo)
+    theta_h, phi_h = cartesian_to_spherical(h)
+    wi_b = np.broadcast_to(wi, h.shape)
+    d = _rotate_about_y(rotate_about_normal(wi_b, -phi_h), -theta_h)
+    theta_d, phi_d = cartesian_to_spherical(d)
+    return theta_h, phi_h, theta_d, phi_d
+
+
+def from_half_diff(
+    theta_h: ArrayLike, phi_h: ArrayLike, theta_d: ArrayLike, phi_d: ArrayLike
+) -> tuple[Array, Array]:
+    """Inverse of :func:`to_half_diff`: directions ``(wi, wo)``, each ``(..., 3)``."""
+    theta_h = np.asarray(theta_h, dtype=np.float64)
+    phi_h = np.asarray(phi_h, dtype=np.float64)
+    d = spherical_to_cartesian(theta_d, phi_d)
+    wi = rotate_about_normal(_rotate_about_y(d, theta_h), phi_h)
+    h = spherical_to_cartesian(theta_h, phi_h)
+    wo = reflect(wi, h)
+    return wi, wo

@@ -1,0 +1,56 @@
+"""Numba building blocks shared by the BRDF kernels.
+
+All kernels in :mod:`sim` are compiled with :data:`JIT` (``cache=True`` so compiled code is
+reused across runs, ``error_model="numpy"`` so division does not raise and loops can be
+vectorized).  Scalar helpers are inlined into the kernels that call them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Options for every compiled kernel of the project (see the developers' brief).
+JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+njit = numba.njit
+prange = numba.prange
+
+
+@njit(inline="always", **JIT)
+def pow_cos(one_minus_c: float, exponent: float) -> float:
+    """``c**exponent`` for ``c = 1 - one_minus_c`` in [0, 1], stable for huge exponents.
+
+    Evaluated as ``exp(exponent * log1p(-one_minus_c))`` so that exponents up to 1e7 and
+    cosines within 1e-16 of 1 keep full precision; the caller computes ``one_minus_c``
+    without cancellation (e.g. ``|a - b|^2 / 2`` for the cosine between unit vectors).
+    Returns 1 for ``exponent == 0`` and 0 when ``c <= 0`` (for a positive exponent).
+    """
+    if exponent == 0.0:
+        return 1.0
+    if one_minus_c >= 1.0:
+        return 0.0
+    if one_minus_c <= 0.0:
+        return 1.0
+    return math.exp(exponent * math.log1p(-one_minus_c))
+
+
+@njit(**JIT)
+def first_invalid_direction(w: np.ndarray, tolerance: float) -> int:
+    """Index of the first row of ``w`` (shape (M, 3)) that is non-finite or off unit length.
+
+    A row is invalid when any component is NaN/Inf or when ``| |w|^2 - 1 | > 2 tolerance``
+    (i.e. the length is off by more than about ``tolerance``).  Returns -1 when all rows are
+    valid.
+    """
+    limit = 2.0 * tolerance
+    for i in range(w.shape[0]):
+        x = w[i, 0]
+        y = w[i, 1]
+        z = w[i, 2]
+        n2 = x * x + y * y + z * z
+        if not (abs(n2 - 1.0) <= limit):  # also catches NaN and Inf
+            return i
+    return -1
