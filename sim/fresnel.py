@@ -92,19 +92,48 @@ def schlick_scalar(cos_i: float, f0: float) -> float:
 
 
 @njit(inline="always", **JIT)
-def fresnel_scalar(kind: int, cos_i: float, p0: float, p1: float) -> float:
-    """Unpolarized reflectance for a Fresnel ``kind`` code and its two parameters.
+def conductor_fast(cos_i: float, e1: float, e2: float, nk: float) -> float:
+    """Unpolarized conductor reflectance from precomputed e1 = n²-k², e2 = 4n²k², nk.
 
-    ``NONE``: 1; ``SCHLICK``: p0 = F0; ``DIELECTRIC``: p0 = eta; ``CONDUCTOR``: p0 = n, p1 = k.
+    Same algebra as :func:`conductor_scalar`, written without branches and with one
+    division for (R_s + R_p)/2 = R_s (1 + R_p/R_s)/2 so the kernels vectorize.
+    """
+    c = min(max(cos_i, 0.0), 1.0)
+    s2 = 1.0 - c * c
+    t1 = e1 - s2
+    s = math.sqrt(t1 * t1 + e2)
+    big = math.sqrt(0.5 * (s + abs(t1)))
+    small = nk / big if big > 0.0 else 0.0
+    a = big if t1 >= 0.0 else small
+    b = small if t1 >= 0.0 else big
+    bb = b * b
+    num_s = (a - c) * (a - c) + bb
+    den_s = (a + c) * (a + c) + bb
+    q_minus = a * c - s2
+    q_plus = a * c + s2
+    bc = bb * c * c
+    num_p = q_minus * q_minus + bc
+    den_p = q_plus * q_plus + bc
+    den = den_s * den_p
+    value = 0.5 * num_s * (den_p + num_p) / den if den > 0.0 else 1.0
+    return min(max(value, 0.0), 1.0)
+
+
+@njit(inline="always", **JIT)
+def fresnel_scalar(kind: int, cos_i: float, q0: float, q1: float, q2: float) -> float:
+    """Unpolarized reflectance for a Fresnel ``kind`` and its kernel constants.
+
+    The constants are those of :meth:`Fresnel.kernel_constants`: ``NONE``: unused;
+    ``SCHLICK``: q0 = F0; ``DIELECTRIC``: q0 = eta; ``CONDUCTOR``: q0 = n² - k²,
+    q1 = 4 n² k², q2 = n k.
     """
     if kind == CONDUCTOR:
-        rs, rp = conductor_scalar(cos_i, p0, p1)
-        return 0.5 * (rs + rp)
+        return conductor_fast(cos_i, q0, q1, q2)
     if kind == DIELECTRIC:
-        rs, rp = dielectric_scalar(cos_i, p0)
+        rs, rp = dielectric_scalar(cos_i, q0)
         return 0.5 * (rs + rp)
     if kind == SCHLICK:
-        return schlick_scalar(cos_i, p0)
+        return schlick_scalar(cos_i, q0)
     return 1.0
 
 
@@ -266,6 +295,16 @@ class Fresnel:
     def channels(self) -> int:
         """Number of channels the parameters carry (1 means: same for every channel)."""
         return int(self.p0.shape[0])
+
+    def kernel_constants(self, channels: int) -> NDArray:
+        """Per-channel constants (3, channels) for :func:`fresnel_scalar`."""
+        p0 = np.broadcast_to(self.p0, (channels,))
+        p1 = np.broadcast_to(self.p1, (channels,))
+        if self.kind == CONDUCTOR:
+            rows = (p0 * p0 - p1 * p1, 4.0 * p0 * p0 * p1 * p1, p0 * p1)
+        else:
+            rows = (p0, p1, np.zeros(channels))
+        return np.ascontiguousarray(np.stack(rows), dtype=np.float64)
 
     def evaluate(self, cos_i: ArrayLike) -> NDArray:
         """Unpolarized reflectance, shape ``cos_i.shape + (channels,)``."""

@@ -101,7 +101,7 @@ def masking_over_cosines(
     li = smith_l(kind, ix, iy, iz, px, py)
     lo = smith_l(kind, ox, oy, oz, px, py)
     if mask == MASK_CORRELATED:
-        den = iz * oz + oz * li + iz * lo
+        den = iz * oz + (oz * li + iz * lo)
     else:
         den = (iz + li) * (oz + lo)
     return 1.0 / den if den > 0.0 else 0.0

@@ -35,27 +35,46 @@ ALPHA_MIN = 1e-7
 EXPONENT_MAX = 1e9
 
 
-@njit(parallel=True, **JIT)
-def _microfacet_rows(wi, wo, kind, mask, px, py, fkind, p0, p1, scale, out):
-    channels = out.shape[1]
-    for r in prange(wi.shape[0]):
+#: Rows per block of the two-pass kernel: geometry into L1-resident scratch, then one
+#: vectorizable loop per channel for the Fresnel term.
+BLOCK = 512
+
+
+@njit(inline="always", **JIT)
+def _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d):
+    """base[j] = D G / (4 iz oz) and cos_d[j] = wi·h for rows start..stop-1."""
+    for r in range(start, stop):
+        j = r - start
         ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
         ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
-        if iz <= 0.0 or oz <= 0.0:
-            for c in range(channels):
-                out[r, c] = 0.0
-            continue
         hx, hy, hz = ix + ox, iy + oy, iz + oz
         inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
         hx *= inv
         hy *= inv
         hz *= inv
-        cos_d = min(ix * hx + iy * hy + iz * hz, 1.0)
+        # Symmetric in wi and wo (bit-exact reciprocity); equal to wi·h in exact arithmetic.
+        c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
         d = distribution_d(kind, hx, hy, hz, px, py)
-        g = masking_over_cosines(mask, kind, ix, iy, iz, ox, oy, oz, hz, cos_d, px, py)
-        base = 0.25 * d * g
+        g = masking_over_cosines(mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
+        up = iz > 0.0 and oz > 0.0
+        base[j] = 0.25 * d * g if up else 0.0
+        cos_d[j] = c
+
+
+@njit(parallel=True, **JIT)
+def _microfacet_rows(wi, wo, kind, mask, px, py, fkind, fconst, scale, out):
+    rows = wi.shape[0]
+    channels = out.shape[1]
+    for block in prange((rows + BLOCK - 1) // BLOCK):
+        start = block * BLOCK
+        stop = min(start + BLOCK, rows)
+        base = np.empty(BLOCK)
+        cos_d = np.empty(BLOCK)
+        _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d)
         for c in range(channels):
-            out[r, c] = scale[c] * base * fresnel_scalar(fkind, cos_d, p0[c], p1[c])
+            q0, q1, q2, s = fconst[0, c], fconst[1, c], fconst[2, c], scale[c]
+            for r in range(start, stop):
+                out[r, c] = s * base[r - start] * fresnel_scalar(fkind, cos_d[r - start], q0, q1, q2)
 
 
 @njit(**JIT)
@@ -171,8 +190,7 @@ class Microfacet(BRDF):
         self.fresnel = fresnel if fresnel is not None else Fresnel.none()
         scale_arr = channel_array("ks", scale, 0.0, 1.0)
         self.channels = _check_channels(self.fresnel, scale_arr)
-        self._p0 = broadcast_channels(self.fresnel.p0, self.channels)
-        self._p1 = broadcast_channels(self.fresnel.p1, self.channels)
+        self._fresnel_constants = self.fresnel.kernel_constants(self.channels)
         self._scale = broadcast_channels(scale_arr, self.channels)
         self.conserves_energy = distribution.mask != MASK_VGROOVE
 
@@ -182,7 +200,7 @@ class Microfacet(BRDF):
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         d = self.distribution
-        _microfacet_rows(wi, wo, d.kind, d.mask, d.px, d.py, self.fresnel.kind, self._p0, self._p1, self._scale, out)
+        _microfacet_rows(wi, wo, d.kind, d.mask, d.px, d.py, self.fresnel.kind, self._fresnel_constants, self._scale, out)
 
 
 def cook_torrance(exponent: float, fresnel: Fresnel | None = None, scale: ArrayLike = 1.0) -> Microfacet:
