@@ -1,0 +1,347 @@
+"""Pure encode/decode of the wire protocol of ``docs/protocol.md``; no I/O.
+
+A request is ``/AA X II command args...[:CC]`` and a reply is
+``@AA X II OK|RJ BUSY|IDLE FLAGS data...[:CC]``, one ASCII line each, where ``AA`` is the
+device address (0-99), ``X`` the axis (0-9, 0 = the whole device), ``II`` the message id
+(0-99, echoed in the reply; ``--`` when the device could not read it), ``FLAGS`` ``--`` or
+comma-separated two-letter warning flags, and ``:CC`` an optional LRC checksum (two
+uppercase hex digits, the two's complement of the byte sum of the text between the start
+character and the colon).
+
+Every decoder maps *any* byte string to a frame or raises :class:`ProtocolError` (a
+:class:`~drivers.errors.DriverError`); no other exception escapes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from drivers.errors import ChecksumError, ProtocolError
+
+#: Longest accepted line in bytes, terminator included; devices reject longer ones.
+MAX_LINE = 256
+
+REQUEST_START = "/"
+REPLY_START = "@"
+NO_ID = "--"
+NO_FLAGS = "--"
+
+#: Reason codes of ``RJ`` replies (``docs/protocol.md``, "Reason codes").
+REASONS = frozenset(
+    {"BADCOMMAND", "BADDATA", "BADAXIS", "AGAIN", "BUSY", "NOTHOMED", "FAULT", "NODATA", "TOOLONG"}
+)
+#: Warning flags (``docs/protocol.md``, "Warning flags").
+FLAGS = frozenset({"FS", "FD", "WL", "WH", "WR", "FO"})
+
+_HEX = "0123456789ABCDEF"
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """One host-to-device command line.
+
+    Parameters
+    ----------
+    address : int
+        Device address, 0-99 (0 addresses every device on the line).
+    axis : int
+        Axis number, 0-9 (0 = the device as a whole).
+    msg_id : int
+        Message id, 0-99, echoed by the reply.
+    command : str
+        The command word (``move``, ``CONF:INT?``, ...); empty for a status poll.
+    args : tuple of str
+        Further space-separated tokens.
+    checksum : bool
+        Whether the line carries (or is to carry) an LRC checksum.
+    """
+
+    address: int
+    axis: int
+    msg_id: int
+    command: str
+    args: tuple[str, ...] = ()
+    checksum: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """One device-to-host reply line.
+
+    Parameters
+    ----------
+    address, axis : int
+        Echo the request's address (the device's own) and axis.
+    msg_id : int or None
+        The request's message id, or None when the device could not read it (``--``).
+    ok : bool
+        ``OK`` (True) or ``RJ`` (False); a rejection carries its reason as ``data[0]``.
+    busy : bool
+        ``BUSY`` (an operation is running) or ``IDLE``.
+    flags : tuple of str
+        Active warning flags (empty for ``--``).
+    data : tuple of str
+        Reply data tokens.
+    checksum : bool
+        Whether the line carries (or is to carry) an LRC checksum.
+    """
+
+    address: int
+    axis: int
+    msg_id: int | None
+    ok: bool
+    busy: bool
+    flags: tuple[str, ...] = ()
+    data: tuple[str, ...] = ()
+    checksum: bool = False
+
+    @property
+    def reason(self) -> str | None:
+        """The reason code of a rejection, None for ``OK``."""
+        if self.ok:
+            return None
+        return self.data[0] if self.data else "BADCOMMAND"
+
+
+def lrc(body: bytes) -> int:
+    """Longitudinal redundancy check: two's complement of the byte sum, modulo 256.
+
+    Parameters
+    ----------
+    body : bytes
+        The text between the start character and the ``:`` of the checksum.
+
+    Returns
+    -------
+    int
+        The checksum, 0-255; ``(sum(body) + lrc(body)) % 256 == 0``.
+    """
+    return -sum(body) & 0xFF
+
+
+def _check_token(token: str, what: str) -> None:
+    if not token or not token.isascii() or not token.isprintable() or " " in token:
+        raise ProtocolError(f"{what} {token!r} must be a non-empty printable ASCII token without spaces")
+
+
+def _frame(start: str, tokens: Sequence[str], checksum: bool) -> bytes:
+    body = " ".join(tokens).encode("ascii")
+    if not checksum and len(body) >= 3 and _looks_checksummed(body):
+        raise ProtocolError(f"line {body!r} would read as carrying a checksum; send it with one")
+    line = start.encode("ascii") + body
+    if checksum:
+        line += b":%02X" % lrc(body)
+    line += b"\r\n"
+    if len(line) > MAX_LINE:
+        raise ProtocolError(f"line of {len(line)} bytes exceeds the {MAX_LINE}-byte bound")
+    return line
+
+
+def _bounded(value: int, low: int, high: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ProtocolError(f"{what} {value!r} must be an integer in [{low}, {high}]")
+    return value
+
+
+def encode_request(req: Request) -> bytes:
+    """Encode a request as one line (``\\r\\n`` terminated).
+
+    Raises
+    ------
+    ProtocolError
+        A field out of range, a token with spaces or non-printable characters, or a line
+        longer than :data:`MAX_LINE`.
+    """
+    _bounded(req.address, 0, 99, "address")
+    _bounded(req.axis, 0, 9, "axis")
+    _bounded(req.msg_id, 0, 99, "message id")
+    if req.command == "" and req.args:
+        raise ProtocolError("a status poll (empty command) takes no arguments")
+    for token in (req.command, *req.args) if req.command else ():
+        _check_token(token, "token")
+    tokens = (str(req.address), str(req.axis), str(req.msg_id), *((req.command, *req.args) if req.command else ()))
+    return _frame(REQUEST_START, tokens, req.checksum)
+
+
+def encode_reply(rep: Reply) -> bytes:
+    """Encode a reply as one line (``\\r\\n`` terminated).
+
+    Raises
+    ------
+    ProtocolError
+        A field out of range, an unknown flag or reason, or a malformed data token.
+    """
+    _bounded(rep.address, 0, 99, "address")
+    _bounded(rep.axis, 0, 9, "axis")
+    msg_id = NO_ID if rep.msg_id is None else "%02d" % _bounded(rep.msg_id, 0, 99, "message id")
+    unknown = set(rep.flags) - FLAGS
+    if unknown:
+        raise ProtocolError(f"unknown warning flags {sorted(unknown)}; known: {sorted(FLAGS)}")
+    if not rep.ok and (not rep.data or rep.data[0] not in REASONS):
+        raise ProtocolError(f"a rejection needs a reason code first, one of {sorted(REASONS)}")
+    for token in rep.data:
+        _check_token(token, "data token")
+    tokens = (
+        "%02d" % rep.address,
+        str(rep.axis),
+        msg_id,
+        "OK" if rep.ok else "RJ",
+        "BUSY" if rep.busy else "IDLE",
+        ",".join(rep.flags) if rep.flags else NO_FLAGS,
+        *rep.data,
+    )
+    return _frame(REPLY_START, tokens, rep.checksum)
+
+
+def _looks_checksummed(body: bytes) -> bool:
+    tail = body[-3:]
+    return tail[:1] == b":" and all(c in b"0123456789ABCDEF" for c in tail[1:])
+
+
+def _split_line(line: bytes, start: str) -> tuple[list[str], bool]:
+    """Validate the frame shell and return its tokens and whether it had a checksum."""
+    if not isinstance(line, (bytes, bytearray, memoryview)):
+        raise ProtocolError(f"a frame is bytes, not {type(line).__name__}")
+    line = bytes(line)
+    if len(line) > MAX_LINE:
+        raise ProtocolError(f"line of {len(line)} bytes exceeds the {MAX_LINE}-byte bound")
+    if line.endswith(b"\n"):
+        line = line[:-1]
+    if line.endswith(b"\r"):
+        line = line[:-1]
+    if line[:1] != start.encode("ascii"):
+        raise ProtocolError(f"frame must start with {start!r}: {line[:20]!r}")
+    body = line[1:]
+    checksum = len(body) >= 3 and _looks_checksummed(body)
+    if checksum:
+        body, given = body[:-3], int(body[-2:], 16)
+        if lrc(body) != given:
+            raise ChecksumError(f"checksum {given:02X} does not match {lrc(body):02X} for {body[:40]!r}")
+    try:
+        text = body.decode("ascii")
+    except UnicodeDecodeError:
+        raise ProtocolError(f"non-ASCII byte in frame {body[:40]!r}") from None
+    if not text.isprintable():
+        raise ProtocolError(f"control character in frame {body[:40]!r}")
+    return text.split(), checksum
+
+
+def _small_int(token: str, low: int, high: int, what: str) -> int:
+    if not (token.isdigit() and token.isascii() and len(token) <= 2):
+        raise ProtocolError(f"{what} {token!r} must be 1-2 decimal digits")
+    value = int(token)
+    if not low <= value <= high:
+        raise ProtocolError(f"{what} {value} outside [{low}, {high}]")
+    return value
+
+
+def decode_request(line: bytes) -> Request:
+    """Decode one request line (terminator optional).
+
+    Raises
+    ------
+    ProtocolError
+        Anything that is not a request of ``docs/protocol.md``; :class:`ChecksumError` for
+        a checksum mismatch.
+    """
+    tokens, checksum = _split_line(line, REQUEST_START)
+    if len(tokens) < 3:
+        raise ProtocolError(f"a request needs address, axis and message id, got {tokens}")
+    return Request(
+        address=_small_int(tokens[0], 0, 99, "address"),
+        axis=_small_int(tokens[1], 0, 9, "axis"),
+        msg_id=_small_int(tokens[2], 0, 99, "message id"),
+        command=tokens[3] if len(tokens) > 3 else "",
+        args=tuple(tokens[4:]),
+        checksum=checksum,
+    )
+
+
+def _choice(token: str, true: str, false: str) -> bool:
+    if token == true:
+        return True
+    if token == false:
+        return False
+    raise ProtocolError(f"expected {true} or {false}, got {token!r}")
+
+
+def _decode_flags(token: str) -> tuple[str, ...]:
+    if token == NO_FLAGS:
+        return ()
+    flags = tuple(token.split(","))
+    unknown = set(flags) - FLAGS
+    if unknown:
+        raise ProtocolError(f"unknown warning flags {sorted(unknown)} in {token!r}")
+    return flags
+
+
+def decode_reply(line: bytes) -> Reply:
+    """Decode one reply line (terminator optional).
+
+    Raises
+    ------
+    ProtocolError
+        Anything that is not a reply of ``docs/protocol.md``; :class:`ChecksumError` for a
+        checksum mismatch.
+    """
+    tokens, checksum = _split_line(line, REPLY_START)
+    if len(tokens) < 6:
+        raise ProtocolError(f"a reply needs address, axis, id, OK/RJ, BUSY/IDLE and flags, got {tokens}")
+    ok = _choice(tokens[3], "OK", "RJ")
+    data = tuple(tokens[6:])
+    if not ok and (not data or data[0] not in REASONS):
+        raise ProtocolError(f"rejection without a known reason code: {tokens}")
+    return Reply(
+        address=_small_int(tokens[0], 0, 99, "address"),
+        axis=_small_int(tokens[1], 0, 9, "axis"),
+        msg_id=None if tokens[2] == NO_ID else _small_int(tokens[2], 0, 99, "message id"),
+        ok=ok,
+        busy=_choice(tokens[4], "BUSY", "IDLE"),
+        flags=_decode_flags(tokens[5]),
+        data=data,
+        checksum=checksum,
+    )
+
+
+def parse_int(token: str, what: str = "value") -> int:
+    """Parse a decimal integer data token (optional sign), else :class:`ProtocolError`."""
+    digits = token[1:] if token[:1] in ("-", "+") else token
+    if not (digits.isascii() and digits.isdigit()) or len(digits) > 18:
+        raise ProtocolError(f"{what} {token!r} is not a decimal integer")
+    return int(token)
+
+
+def parse_float(token: str, what: str = "value") -> float:
+    """Parse a finite decimal float data token, else :class:`ProtocolError`."""
+    if not token.isascii() or len(token) > 32 or token.strip() != token or "_" in token:
+        raise ProtocolError(f"{what} {token!r} is not a decimal number")
+    try:
+        value = float(token)
+    except ValueError:
+        raise ProtocolError(f"{what} {token!r} is not a decimal number") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ProtocolError(f"{what} {token!r} is not finite")
+    return value
+
+
+def format_float(value: float) -> str:
+    """Format a float so that :func:`parse_float` gives back exactly the same value."""
+    return repr(float(value))
+
+
+def parse_fields(tokens: Sequence[str]) -> dict[str, str]:
+    """Parse ``KEY=value`` data tokens (detector readings) into a dict.
+
+    Raises
+    ------
+    ProtocolError
+        A token without ``=``, an empty key, or a repeated key.
+    """
+    fields: dict[str, str] = {}
+    for token in tokens:
+        key, sep, value = token.partition("=")
+        if not sep or not key or key in fields:
+            raise ProtocolError(f"data token {token!r} is not a new KEY=value pair")
+        fields[key] = value
+    return fields
