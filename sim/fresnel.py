@@ -103,7 +103,7 @@ def conductor_fast(cos_i: float, e1: float, e2: float, nk: float) -> float:
     t1 = e1 - s2
     s = math.sqrt(t1 * t1 + e2)
     big = math.sqrt(0.5 * (s + abs(t1)))
-    small = nk / big if big > 0.0 else 0.0
+    small = nk / max(big, 1e-300)
     a = big if t1 >= 0.0 else small
     b = small if t1 >= 0.0 else big
     bb = b * b
@@ -114,8 +114,8 @@ def conductor_fast(cos_i: float, e1: float, e2: float, nk: float) -> float:
     bc = bb * c * c
     num_p = q_minus * q_minus + bc
     den_p = q_plus * q_plus + bc
-    den = den_s * den_p
-    value = 0.5 * num_s * (den_p + num_p) / den if den > 0.0 else 1.0
+    # den_s, den_p > 0 for n > 0; the floor only guards the degenerate n = k = 0.
+    value = 0.5 * num_s * (den_p + num_p) / max(den_s * den_p, 1e-300)
     return min(max(value, 0.0), 1.0)
 
 

@@ -22,11 +22,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, as_directions, broadcast_channels, scalar_param
 from sim.brdf.distributions import (
-    BLINN, DISTRIBUTION_CODES, MASK_CORRELATED, MASK_SEPARABLE, MASK_VGROOVE, MASKING_CODES,
+    BLINN, DISTRIBUTION_CODES, GGX, MASK_CORRELATED, MASK_SEPARABLE, MASK_VGROOVE, MASKING_CODES,
     distribution_d, masking_over_cosines, smith_lambda,
 )
 from sim.errors import ParameterError
-from sim.fresnel import Fresnel, fresnel_scalar
+from sim.fresnel import CONDUCTOR, Fresnel, conductor_fast, fresnel_scalar
 from sim.numerics import JIT, njit, prange
 
 #: Smallest roughness accepted (α); below it use the delta mirror.
@@ -38,6 +38,28 @@ EXPONENT_MAX = 1e9
 #: Rows per block of the two-pass kernel: geometry into L1-resident scratch, then one
 #: vectorizable loop per channel for the Fresnel term.
 BLOCK = 512
+
+
+@njit(inline="always", **JIT)
+def _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, ax, ay):
+    """D G / (iz oz) for GGX with Smith masking, with a single division.
+
+    Same formulas as :func:`distribution_d` and :func:`masking_over_cosines` (GGX branch),
+    with L(w) = A / (2 q), q = sqrt(wz² + A) + wz, brought over one common denominator.
+    """
+    ax2, ay2 = ax * ax, ay * ay
+    t = hx * hx / ax2 + hy * hy / ay2 + hz * hz
+    a_i = ax2 * ix * ix + ay2 * iy * iy
+    a_o = ax2 * ox * ox + ay2 * oy * oy
+    q_i = math.sqrt(iz * iz + a_i) + iz
+    q_o = math.sqrt(oz * oz + a_o) + oz
+    if mask == MASK_CORRELATED:
+        den = 2.0 * iz * oz * q_i * q_o + (oz * a_i * q_o + iz * a_o * q_i)
+        num = 2.0 * q_i * q_o
+    else:
+        den = (2.0 * iz * q_i + a_i) * (2.0 * oz * q_o + a_o)
+        num = 4.0 * q_i * q_o
+    return num / max(math.pi * ax * ay * t * t * den, 1e-300)
 
 
 @njit(inline="always", **JIT)
@@ -54,10 +76,13 @@ def _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d):
         hz *= inv
         # Symmetric in wi and wo (bit-exact reciprocity); equal to wi·h in exact arithmetic.
         c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-        d = distribution_d(kind, hx, hy, hz, px, py)
-        g = masking_over_cosines(mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
+        if kind == GGX and mask != MASK_VGROOVE:
+            dg = _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, px, py)
+        else:
+            dg = distribution_d(kind, hx, hy, hz, px, py) * masking_over_cosines(
+                mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
         up = iz > 0.0 and oz > 0.0
-        base[j] = 0.25 * d * g if up else 0.0
+        base[j] = 0.25 * dg if up else 0.0
         cos_d[j] = c
 
 
@@ -70,11 +95,21 @@ def _microfacet_rows(wi, wo, kind, mask, px, py, fkind, fconst, scale, out):
         stop = min(start + BLOCK, rows)
         base = np.empty(BLOCK)
         cos_d = np.empty(BLOCK)
+        fres = np.empty((channels, BLOCK))
         _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d)
+        m = stop - start
         for c in range(channels):
-            q0, q1, q2, s = fconst[0, c], fconst[1, c], fconst[2, c], scale[c]
-            for r in range(start, stop):
-                out[r, c] = s * base[r - start] * fresnel_scalar(fkind, cos_d[r - start], q0, q1, q2)
+            q0, q1, q2 = fconst[0, c], fconst[1, c], fconst[2, c]
+            row = fres[c]
+            if fkind == CONDUCTOR:  # hoisted so the hot loop has no branch and vectorizes
+                for j in range(m):
+                    row[j] = conductor_fast(cos_d[j], q0, q1, q2)
+            else:
+                for j in range(m):
+                    row[j] = fresnel_scalar(fkind, cos_d[j], q0, q1, q2)
+        for j in range(m):  # contiguous scratch -> interleaved (rows, channels) output
+            for c in range(channels):
+                out[start + j, c] = scale[c] * base[j] * fres[c, j]
 
 
 @njit(**JIT)
