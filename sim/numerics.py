@@ -37,20 +37,29 @@ def pow_cos(one_minus_c: float, exponent: float) -> float:
     return math.exp(exponent * math.log1p(-one_minus_c))
 
 
-@njit(**JIT)
+@njit(parallel=True, **JIT)
 def first_invalid_direction(w: np.ndarray, tolerance: float) -> int:
     """Index of the first row of ``w`` (shape (M, 3)) that is non-finite or off unit length.
 
     A row is invalid when any component is NaN/Inf or when ``| |w|^2 - 1 | > 2 tolerance``
     (i.e. the length is off by more than about ``tolerance``).  Returns -1 when all rows are
-    valid.
+    valid.  Threads scan blocks of rows; each block stops at its first bad row.
     """
     limit = 2.0 * tolerance
-    for i in range(w.shape[0]):
-        x = w[i, 0]
-        y = w[i, 1]
-        z = w[i, 2]
-        n2 = x * x + y * y + z * z
-        if not (abs(n2 - 1.0) <= limit):  # also catches NaN and Inf
-            return i
+    rows = w.shape[0]
+    block = 8192
+    blocks = (rows + block - 1) // block
+    first = np.full(blocks, -1, dtype=np.int64)
+    for b in prange(blocks):
+        for i in range(b * block, min((b + 1) * block, rows)):
+            x = w[i, 0]
+            y = w[i, 1]
+            z = w[i, 2]
+            n2 = x * x + y * y + z * z
+            if not (abs(n2 - 1.0) <= limit):  # also catches NaN and Inf
+                first[b] = i
+                break
+    for b in range(blocks):
+        if first[b] >= 0:
+            return first[b]
     return -1

@@ -42,10 +42,10 @@ def as_directions(w: ArrayLike, name: str) -> NDArray[np.float64]:
     flat = np.ascontiguousarray(arr).reshape(-1, 3)
     bad = first_invalid_direction(flat, UNIT_TOLERANCE)
     if bad >= 0:
-        index = np.unravel_index(bad, arr.shape[:-1]) if arr.ndim > 1 else ()
+        index = [int(i) for i in np.unravel_index(bad, arr.shape[:-1])] if arr.ndim > 1 else []
         v = flat[bad]
         raise DirectionError(
-            f"{name}{list(index)} = {v.tolist()} is not a finite unit vector "
+            f"{name}{index} = {v.tolist()} is not a finite unit vector "
             f"(length must be 1 within {UNIT_TOLERANCE:g}; got {float(np.sqrt(v @ v)):.9g})"
         )
     return arr
