@@ -63,27 +63,55 @@ def _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, ax, ay):
 
 
 @njit(inline="always", **JIT)
-def _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d):
-    """base[j] = D G / (4 iz oz) and cos_d[j] = wi·h for rows start..stop-1."""
-    for r in range(start, stop):
-        j = r - start
-        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
-        ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
-        hx, hy, hz = ix + ox, iy + oy, iz + oz
-        inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
-        hx *= inv
-        hy *= inv
-        hz *= inv
-        # Symmetric in wi and wo (bit-exact reciprocity); equal to wi·h in exact arithmetic.
-        c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-        if kind == GGX and mask != MASK_VGROOVE:
+def _half_and_cos(ix, iy, iz, ox, oy, oz):
+    """Unit half vector and cos θd = wi·h, written symmetrically in wi and wo."""
+    hx, hy, hz = ix + ox, iy + oy, iz + oz
+    inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+    hx *= inv
+    hy *= inv
+    hz *= inv
+    # Symmetric in wi and wo (bit-exact reciprocity); equal to wi·h in exact arithmetic.
+    c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
+    return hx, hy, hz, c
+
+
+@njit(**JIT)
+def _geometry_block(comp, m, kind, mask, px, py, base, cos_d):
+    """base[j] = D G / (4 iz oz) and cos_d[j] = wi·h for the first m rows of a block.
+
+    ``comp`` holds one contiguous row per component (ix, iy, iz, ox, oy, oz), and the
+    GGX + Smith case has a loop of its own without branches, so both loops vectorize.
+    """
+    ix_, iy_, iz_, ox_, oy_, oz_ = comp[0], comp[1], comp[2], comp[3], comp[4], comp[5]
+    if kind == GGX and mask != MASK_VGROOVE:
+        for j in range(m):
+            ix, iy, iz, ox, oy, oz = ix_[j], iy_[j], iz_[j], ox_[j], oy_[j], oz_[j]
+            hx, hy, hz, c = _half_and_cos(ix, iy, iz, ox, oy, oz)
             dg = _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, px, py)
-        else:
-            dg = distribution_d(kind, hx, hy, hz, px, py) * masking_over_cosines(
-                mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
-        up = iz > 0.0 and oz > 0.0
-        base[j] = 0.25 * dg if up else 0.0
+            base[j] = 0.25 * dg if (iz > 0.0) & (oz > 0.0) else 0.0
+            cos_d[j] = c
+        return
+    for j in range(m):
+        ix, iy, iz, ox, oy, oz = ix_[j], iy_[j], iz_[j], ox_[j], oy_[j], oz_[j]
+        hx, hy, hz, c = _half_and_cos(ix, iy, iz, ox, oy, oz)
+        dg = distribution_d(kind, hx, hy, hz, px, py) * masking_over_cosines(
+            mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
+        base[j] = 0.25 * dg if (iz > 0.0) & (oz > 0.0) else 0.0
         cos_d[j] = c
+
+
+@njit(**JIT)
+def _fresnel_block(cos_d, m, fkind, fconst, fres):
+    """fres[c, j] = F_c(cos_d[j]) for the first m rows of a block."""
+    for c in range(fres.shape[0]):
+        q0, q1, q2 = fconst[0, c], fconst[1, c], fconst[2, c]
+        row = fres[c]
+        if fkind == CONDUCTOR:  # hoisted so the hot loop has no branch and vectorizes
+            for j in range(m):
+                row[j] = conductor_fast(cos_d[j], q0, q1, q2)
+        else:
+            for j in range(m):
+                row[j] = fresnel_scalar(fkind, cos_d[j], q0, q1, q2)
 
 
 @njit(parallel=True, **JIT)
@@ -92,24 +120,25 @@ def _microfacet_rows(wi, wo, kind, mask, px, py, fkind, fconst, scale, out):
     channels = out.shape[1]
     for block in prange((rows + BLOCK - 1) // BLOCK):
         start = block * BLOCK
-        stop = min(start + BLOCK, rows)
+        m = min(start + BLOCK, rows) - start
+        comp = np.empty((6, BLOCK))  # (rows, 3) x 2 -> one contiguous row per component
+        for j in range(m):
+            r = start + j
+            comp[0, j] = wi[r, 0]
+            comp[1, j] = wi[r, 1]
+            comp[2, j] = wi[r, 2]
+            comp[3, j] = wo[r, 0]
+            comp[4, j] = wo[r, 1]
+            comp[5, j] = wo[r, 2]
         base = np.empty(BLOCK)
         cos_d = np.empty(BLOCK)
         fres = np.empty((channels, BLOCK))
-        _geometry_pass(wi, wo, start, stop, kind, mask, px, py, base, cos_d)
-        m = stop - start
-        for c in range(channels):
-            q0, q1, q2 = fconst[0, c], fconst[1, c], fconst[2, c]
-            row = fres[c]
-            if fkind == CONDUCTOR:  # hoisted so the hot loop has no branch and vectorizes
-                for j in range(m):
-                    row[j] = conductor_fast(cos_d[j], q0, q1, q2)
-            else:
-                for j in range(m):
-                    row[j] = fresnel_scalar(fkind, cos_d[j], q0, q1, q2)
-        for j in range(m):  # contiguous scratch -> interleaved (rows, channels) output
-            for c in range(channels):
-                out[start + j, c] = scale[c] * base[j] * fres[c, j]
+        _geometry_block(comp, m, kind, mask, px, py, base, cos_d)
+        _fresnel_block(cos_d, m, fkind, fconst, fres)
+        for c in range(channels):  # contiguous scratch -> interleaved (rows, channels) output
+            s_c = scale[c]
+            for j in range(m):
+                out[start + j, c] = s_c * base[j] * fres[c, j]
 
 
 @njit(**JIT)
