@@ -6,9 +6,16 @@ Note: PyTables also installs a top-level package called ``tables``.  This projec
 `tables` may import `sim`, nothing else of this project.
 """
 
-from tables.errors import TableError
+from tables.errors import ExportError, FormatError, GridError, StoreError, TableError
+
+from tables.param import Axis, Parameterization, halfdiff3, halfdiff4, spherical4
+from tables.table import Table, directional_albedo, hemisphere_image
 
 #: Marker that this is the gonio project's `tables` package, not PyTables.
 IS_GONIO_TABLES = True
 
-__all__ = ["TableError", "IS_GONIO_TABLES"]
+__all__ = [
+    "IS_GONIO_TABLES", "TableError", "GridError", "FormatError", "StoreError", "ExportError",
+    "Axis", "Parameterization", "spherical4", "halfdiff3", "halfdiff4",
+    "Table", "directional_albedo", "hemisphere_image",
+]

@@ -1,0 +1,329 @@
+"""Nearest and multilinear interpolation on rectilinear grids with periodic/clamped axes.
+
+Shapes: ``values`` is ``grid_shape + (C,)``; queries are grid coordinates ``(..., D)``;
+results are ``(..., C)``.  Nodes may be non-uniform (binary search) or uniform (O(1) index).
+
+Edges
+-----
+A clamped axis takes the edge value outside [nodes[0], nodes[-1]] (no extrapolation).  A
+periodic axis of period P wraps the query into [nodes[0], nodes[0] + P) and interpolates
+across the seam between the last node and ``nodes[0] + P``.
+
+Masked cells (the documented rule)
+----------------------------------
+``mask`` (``grid_shape``, True = valid) marks cells that were blind or never measured.
+*Linear*: corners that are masked are dropped and the weights of the valid corners are
+renormalized to sum to 1.  *Nearest*: the nearest node is used if valid.  A query whose
+corners with positive weight are all masked (or whose nearest node is masked) has **no
+support**: these functions return NaN there, and :class:`tables.Table` replaces it by the
+value of the nearest valid cell (Euclidean distance in index space), never by a silent 0.
+
+Queries with a NaN coordinate, or ±inf on a periodic axis, give NaN.  With all cells valid
+and in-range queries the linear result equals ``scipy.interpolate.RegularGridInterpolator``
+(``method="linear"``) to rounding.
+
+*Cubic* goes through scipy's ``RegularGridInterpolator(method="cubic")`` on a grid padded
+by three wrapped nodes on each side of every periodic axis; masked cells take their
+nearest valid value first.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.numerics import JIT, njit, prange
+from tables.errors import GridError
+from tables.param import Axis
+
+METHODS = ("nearest", "linear", "cubic")
+#: Queries per block of the parallel kernel (scratch stays in L1).
+BLOCK = 256
+#: Largest number of dimensions handled by the compiled kernels.
+MAX_DIM = 8
+
+
+@dataclass(frozen=True)
+class GridArrays:
+    """Per-axis arrays the kernels read (built once per table by :func:`pack_axes`)."""
+
+    lo: NDArray[np.float64]
+    inv_step: NDArray[np.float64]
+    size: NDArray[np.int64]
+    period: NDArray[np.float64]
+    uniform: NDArray[np.bool_]
+    nodes: NDArray[np.float64]
+    offset: NDArray[np.int64]
+    stride: NDArray[np.int64]
+
+
+def pack_axes(axes: tuple[Axis, ...]) -> GridArrays:
+    """Flatten axes into the arrays of :class:`GridArrays` (C-order cell strides)."""
+    if not 1 <= len(axes) <= MAX_DIM:
+        raise GridError(f"grids need 1 to {MAX_DIM} axes; got {len(axes)}")
+    size = np.array([a.size for a in axes], dtype=np.int64)
+    step = np.array([(a.nodes[-1] - a.nodes[0]) / (a.size - 1) if a.size > 1 else 1.0 for a in axes])
+    stride = np.ones(len(axes), dtype=np.int64)
+    for d in range(len(axes) - 2, -1, -1):
+        stride[d] = stride[d + 1] * size[d + 1]
+    return GridArrays(
+        lo=np.array([a.nodes[0] for a in axes]), inv_step=1.0 / step, size=size,
+        period=np.array([a.period for a in axes]), uniform=np.array([a.uniform for a in axes]),
+        nodes=np.concatenate([a.nodes for a in axes]),
+        offset=np.concatenate([[0], np.cumsum(size)]).astype(np.int64), stride=stride,
+    )
+
+
+@njit(inline="always", **JIT)
+def _interval(nodes, n, lo, inv_step, uniform, x):
+    """Index i with nodes[i] <= x < nodes[i+1] for nodes[0] <= x <= nodes[-1], i in [0, n-2]."""
+    if uniform:
+        i = int(math.floor((x - lo) * inv_step))
+    else:
+        a, b = 0, n - 1
+        while b - a > 1:
+            m = (a + b) >> 1
+            if nodes[m] <= x:
+                a = m
+            else:
+                b = m
+        i = a
+    return min(max(i, 0), n - 2)
+
+
+@njit(inline="always", **JIT)
+def locate(nodes, n, lo, inv_step, uniform, period, x):
+    """Bracketing nodes (i0, i1) and weight t of i1 for grid coordinate x on one axis.
+
+    Returns t = NaN for a NaN x (or an infinite x on a periodic axis).
+    """
+    if not (x == x) or (period > 0.0 and not math.isfinite(x)):
+        return 0, 0, math.nan
+    if n == 1:
+        return 0, 0, 0.0
+    if period > 0.0:
+        xw = lo + (x - lo) - period * math.floor((x - lo) / period)
+        last = nodes[n - 1]
+        if xw >= last:
+            t = (xw - last) / (lo + period - last)
+            return n - 1, 0, min(max(t, 0.0), 1.0)
+        i = _interval(nodes, n, lo, inv_step, uniform, xw)
+        return i, i + 1, min(max((xw - nodes[i]) / (nodes[i + 1] - nodes[i]), 0.0), 1.0)
+    if x <= lo:
+        return 0, 1, 0.0
+    if x >= nodes[n - 1]:
+        return n - 2, n - 1, 1.0
+    i = _interval(nodes, n, lo, inv_step, uniform, x)
+    return i, i + 1, (x - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+
+@njit(**JIT)
+def _locate_many(nodes, lo, inv_step, uniform, period, xs, i0, i1, t):
+    """:func:`locate` over a 1-D array xs, writing i0, i1, t (each shaped like xs)."""
+    n = nodes.shape[0]
+    for r in range(xs.shape[0]):
+        i0[r], i1[r], t[r] = locate(nodes, n, lo, inv_step, uniform, period, xs[r])
+
+
+def locate_axis(axis: Axis, x: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Bracketing node indices (i0, i1) and weight t of i1 for grid coordinates x on one axis.
+
+    Parameters
+    ----------
+    axis : Axis
+    x : array_like, shape (M,)
+
+    Returns
+    -------
+    i0, i1 : ndarray of int64, shape (M,)
+    t : ndarray of float64, shape (M,)
+        NaN for a NaN coordinate.
+    """
+    xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64).reshape(-1))
+    i0 = np.empty(xs.size, dtype=np.int64)
+    i1 = np.empty(xs.size, dtype=np.int64)
+    t = np.empty(xs.size)
+    step = (axis.nodes[-1] - axis.nodes[0]) / (axis.size - 1) if axis.size > 1 else 1.0
+    _locate_many(axis.nodes, axis.nodes[0], 1.0 / step, axis.uniform, axis.period, xs, i0, i1, t)
+    return i0, i1, t
+
+
+@njit(parallel=True, **JIT)
+def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes, offset,
+            stride, nearest, out):
+    """Interpolate rows of coords (M, D) into out (M, C); see the module docstring."""
+    m_rows, ndim = coords.shape
+    channels = values.shape[1]
+    n_blocks = (m_rows + BLOCK - 1) // BLOCK
+    for blk in prange(n_blocks):
+        i0 = np.empty(ndim, dtype=np.int64)
+        i1 = np.empty(ndim, dtype=np.int64)
+        tt = np.empty(ndim, dtype=np.float64)
+        for r in range(blk * BLOCK, min((blk + 1) * BLOCK, m_rows)):
+            bad = False
+            for d in range(ndim):
+                o = offset[d]
+                a, b, t = locate(nodes[o:o + size[d]], size[d], lo[d], inv_step[d], uniform[d],
+                                 period[d], coords[r, d])
+                if not (t == t):
+                    bad = True
+                if nearest:
+                    if t > 0.5:
+                        a = b
+                    t = 0.0
+                i0[d], i1[d], tt[d] = a, b, t
+            for c in range(channels):
+                out[r, c] = 0.0
+            if bad:
+                for c in range(channels):
+                    out[r, c] = math.nan
+                continue
+            wsum = 0.0
+            for corner in range(1 << ndim):
+                w = 1.0
+                idx = 0
+                for d in range(ndim):
+                    if (corner >> d) & 1:
+                        w *= tt[d]
+                        idx += i1[d] * stride[d]
+                    else:
+                        w *= 1.0 - tt[d]
+                        idx += i0[d] * stride[d]
+                if w == 0.0 or (has_mask and not mask[idx]):
+                    continue
+                wsum += w
+                for c in range(channels):
+                    out[r, c] += w * values[idx, c]
+            if has_mask:
+                if wsum > 0.0:
+                    for c in range(channels):
+                        out[r, c] /= wsum
+                else:
+                    for c in range(channels):
+                        out[r, c] = math.nan
+
+
+def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, coords: NDArray,
+                     method: str = "linear", out: NDArray | None = None) -> NDArray[np.float64]:
+    """Low-level entry: ``values`` (N_cells, C) C-contiguous float64, ``coords`` (M, D).
+
+    ``mask`` is a flat uint8/bool array of N_cells (1 = valid) or None.  Writes ``out``
+    (M, C) if given.  ``method`` is ``"nearest"`` or ``"linear"``.
+    """
+    if method not in ("nearest", "linear"):
+        raise GridError(f"method must be 'nearest' or 'linear' here; got {method!r}")
+    coords = np.ascontiguousarray(coords, dtype=np.float64)
+    if out is None:
+        out = np.empty((coords.shape[0], values.shape[1]), dtype=np.float64)
+    has_mask = mask is not None
+    m = mask if has_mask else np.ones(1, dtype=np.bool_)
+    _kernel(coords, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
+            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", out)
+    return out
+
+
+def interpolate(axes: tuple[Axis, ...], values: ArrayLike, coords: ArrayLike, method: str = "linear",
+                mask: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Interpolate gridded values at grid coordinates.
+
+    Parameters
+    ----------
+    axes : tuple of Axis, length D
+    values : array_like, shape ``grid_shape + (C,)`` or ``grid_shape``
+    coords : array_like, shape (..., D)
+        Grid coordinates (warped where an axis has a warp).
+    method : {"nearest", "linear", "cubic"}
+    mask : array_like of bool, shape grid_shape, optional
+        True where the cell is valid.
+
+    Returns
+    -------
+    ndarray, shape ``coords.shape[:-1] + (C,)`` (or ``coords.shape[:-1]`` for scalar values)
+        NaN where a query has no support (see the module docstring).
+    """
+    shape = tuple(a.size for a in axes)
+    vals = np.asarray(values, dtype=np.float64)
+    scalar = vals.shape == shape
+    if scalar:
+        vals = vals[..., None]
+    if vals.shape[:-1] != shape:
+        raise GridError(f"values shape {vals.shape} does not match grid shape {shape} (+ channels)")
+    q = np.asarray(coords, dtype=np.float64)
+    if q.ndim == 0 or q.shape[-1] != len(axes):
+        raise GridError(f"coordinates must have shape (..., {len(axes)}); got {q.shape}")
+    flat_mask = None if mask is None else np.ascontiguousarray(np.asarray(mask, dtype=bool).reshape(-1))
+    if flat_mask is not None and flat_mask.size != vals[..., 0].size:
+        raise GridError(f"mask must have the grid shape {shape}; got {np.shape(mask)}")
+    rows = q.reshape(-1, len(axes))
+    if method == "cubic":
+        res = interpolate_cubic(axes, vals, rows, flat_mask)
+    elif method in METHODS:
+        flat_vals = np.ascontiguousarray(vals.reshape(-1, vals.shape[-1]))
+        res = interpolate_flat(pack_axes(tuple(axes)), flat_vals, flat_mask, rows, method)
+    else:
+        raise GridError(f"unknown interpolation method {method!r}; allowed {METHODS}")
+    res = res.reshape(q.shape[:-1] + (vals.shape[-1],))
+    return res[..., 0] if scalar else res
+
+
+def nearest_valid_index(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """For every cell, the flat index of the nearest valid cell (Euclidean, index space).
+
+    Raises
+    ------
+    GridError
+        If no cell is valid.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    if not mask.any():
+        raise GridError("the table has no valid cell to fall back on")
+    idx = distance_transform_edt(~mask, return_distances=False, return_indices=True)
+    return np.ravel_multi_index(tuple(idx), mask.shape).reshape(-1)
+
+
+def _pad_periodic(axes, values):
+    """Nodes and values padded by 3 wrapped nodes per side on each periodic axis."""
+    grids = []
+    for d, a in enumerate(axes):
+        if a.period > 0.0 and a.size >= 3:
+            k = 3
+            nodes = np.concatenate([a.nodes[-k:] - a.period, a.nodes, a.nodes[:k] + a.period])
+            values = np.concatenate([np.take(values, range(a.size - k, a.size), axis=d), values,
+                                     np.take(values, range(k), axis=d)], axis=d)
+        else:
+            nodes = a.nodes
+        grids.append(nodes)
+    return grids, values
+
+
+def interpolate_cubic(axes, values, rows, flat_mask) -> NDArray[np.float64]:
+    """Cubic spline interpolation via scipy (see module docstring); rows (M, D)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    if any(a.size < 4 for a in axes):
+        raise GridError("cubic interpolation needs at least 4 nodes on every axis")
+    shape = values.shape[:-1]
+    if flat_mask is not None and not flat_mask.all():
+        src = nearest_valid_index(flat_mask.reshape(shape))
+        values = values.reshape(-1, values.shape[-1])[src].reshape(values.shape)
+    grids, padded = _pad_periodic(axes, values)
+    q = np.array(rows, dtype=np.float64)
+    for d, a in enumerate(axes):
+        if a.period > 0.0:
+            q[:, d] = a.nodes[0] + np.mod(q[:, d] - a.nodes[0], a.period)
+        else:
+            q[:, d] = np.clip(q[:, d], a.nodes[0], a.nodes[-1])
+    rgi = RegularGridInterpolator(grids, padded, method="cubic", bounds_error=False, fill_value=np.nan)
+    return np.asarray(rgi(q), dtype=np.float64)
+
+
+def set_threads(n: int) -> int:
+    """Set the number of numba threads used by the kernels; returns the previous value."""
+    prev = numba.get_num_threads()
+    numba.set_num_threads(int(n))
+    return prev

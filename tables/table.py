@@ -1,0 +1,315 @@
+"""The tabulated BRDF: a parameterization, values, a validity mask and metadata.
+
+:class:`Table` is a :class:`sim.brdf.BRDF`, so ``table.eval(wi, wo)`` follows the DESIGN
+conventions (f_r in 1/sr without the cosine, shape ``broadcast(wi, wo) + (C,)``, zero below
+the horizon, never NaN) and any table can be the sample of the virtual instrument.
+
+Values may live in memory (an ndarray ``grid_shape + (C,)``) or in an HDF5 dataset read
+lazily slab by slab along axis 0 (:class:`tables.lazy.LazyGrid`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.brdf.base import BRDF, as_directions
+from tables.errors import GridError
+from tables.interpolate import (
+    METHODS, interpolate_cubic, interpolate_flat, locate_axis, nearest_valid_index, pack_axes,
+)
+from tables.param import Parameterization
+
+
+def _as_values(values: Any, shape: tuple[int, ...]) -> Any:
+    """Validate values (ndarray or lazy grid) against the grid shape; returns float64 data."""
+    if hasattr(values, "read_slabs"):
+        if tuple(values.shape[:-1]) != shape:
+            raise GridError(f"values shape {values.shape} does not match grid shape {shape} + (C,)")
+        return values
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape == shape:
+        arr = arr[..., None]
+    if arr.shape[:-1] != shape or arr.shape[-1] < 1:
+        raise GridError(f"values shape {arr.shape} does not match grid shape {shape} + (C,)")
+    return np.ascontiguousarray(arr)
+
+
+class Table(BRDF):
+    """A tabulated BRDF.
+
+    Parameters
+    ----------
+    param : Parameterization
+        Axes and the direction map (:func:`tables.param.halfdiff3`, ...).
+    values : array_like, shape ``param.shape + (C,)``
+        f_r in ``units`` (default 1/sr) at the nodes.  Non-finite values must be masked.
+    mask : array_like of bool, shape ``param.shape``, optional
+        True where the cell is valid (measured, not blind); default all valid.
+    method : {"nearest", "linear", "cubic"}
+        Interpolation used by :meth:`eval` (see :mod:`tables.interpolate` for the rules).
+    wavelengths_nm : sequence of float, optional
+        Wavelength of each channel.
+    units : str
+        Units of the values (``"1/sr"``).
+    provenance : mapping, optional
+        Free-form description (source file, campaign spec, software version, seed...).
+    uncertainty : array_like, shape like ``values``, optional
+        One-sigma uncertainty of each value (same units).
+    name : str
+        Name of the table (its dataset group in a store).
+    """
+
+    def __init__(self, param: Parameterization, values: ArrayLike, mask: ArrayLike | None = None, *,
+                 method: str = "linear", wavelengths_nm=None, units: str = "1/sr",
+                 provenance: Mapping[str, Any] | None = None, uncertainty: ArrayLike | None = None,
+                 name: str = "table") -> None:
+        if not isinstance(param, Parameterization):
+            raise GridError(f"param must be a Parameterization; got {type(param).__name__}")
+        if method not in METHODS:
+            raise GridError(f"unknown interpolation method {method!r}; allowed {METHODS}")
+        self.param = param
+        self.values = _as_values(values, param.shape)
+        self.channels = int(self.values.shape[-1])
+        self.mask = self._check_mask(mask)
+        if isinstance(self.values, np.ndarray) and not np.all(np.isfinite(self.values[self.mask])):
+            raise GridError("values must be finite in every valid cell (mask the others)")
+        self.uncertainty = None if uncertainty is None else _as_values(uncertainty, param.shape)
+        self.method = method
+        self.wavelengths_nm = None if wavelengths_nm is None else tuple(float(w) for w in wavelengths_nm)
+        if self.wavelengths_nm is not None and len(self.wavelengths_nm) != self.channels:
+            raise GridError(f"{len(self.wavelengths_nm)} wavelengths for {self.channels} channels")
+        self.units = units
+        self.provenance = dict(provenance or {})
+        self.name = name
+        self.is_reciprocal = param.reciprocal
+        self._grid = pack_axes(param.axes)
+        self._fallback: NDArray[np.int64] | None = None
+
+    @classmethod
+    def from_brdf(cls, brdf: BRDF, param: Parameterization, **kw: Any) -> "Table":
+        """Tabulate any BRDF at the nodes of ``param`` (cells whose node is below the horizon
+        are masked).  Keyword arguments go to the constructor."""
+        wi, wo = param.directions(param.node_coords())
+        values = brdf.eval(wi, wo)
+        mask = (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)
+        kw.setdefault("wavelengths_nm", getattr(brdf, "wavelengths_nm", None))
+        kw.setdefault("provenance", {"source": repr(brdf)})
+        return cls(param, np.where(mask[..., None], values, 0.0), mask, **kw)
+
+    def _check_mask(self, mask) -> NDArray[np.bool_]:
+        shape = self.param.shape
+        if mask is None:
+            return np.ones(shape, dtype=bool)
+        m = np.asarray(mask)
+        if m.shape != shape or m.dtype.kind not in "bui":
+            raise GridError(f"mask must be a boolean array of shape {shape}; got {m.dtype} {m.shape}")
+        return np.ascontiguousarray(m.astype(bool))
+
+    def __repr__(self) -> str:
+        return (f"Table({self.name!r}, {self.param!r}, channels={self.channels}, "
+                f"valid={int(self.mask.sum())}/{self.mask.size}, method={self.method!r})")
+
+    @property
+    def axes(self):
+        """The axes of the parameterization."""
+        return self.param.axes
+
+    @property
+    def is_lazy(self) -> bool:
+        """True when values are read from a file on demand."""
+        return not isinstance(self.values, np.ndarray)
+
+    def with_method(self, method: str) -> "Table":
+        """A table sharing this one's data but interpolating with ``method``."""
+        t = Table.__new__(Table)
+        t.__dict__.update(self.__dict__)
+        if method not in METHODS:
+            raise GridError(f"unknown interpolation method {method!r}; allowed {METHODS}")
+        t.method = method
+        return t
+
+    # ------------------------------------------------------------------ queries
+    def lookup(self, coords: ArrayLike, method: str | None = None) -> NDArray[np.float64]:
+        """Interpolate at grid coordinates ``(..., D) -> (..., C)`` (no-support -> nearest valid)."""
+        q = np.asarray(coords, dtype=np.float64)
+        if q.ndim == 0 or q.shape[-1] != self.param.ndim:
+            raise GridError(f"coordinates must have shape (..., {self.param.ndim}); got {q.shape}")
+        rows = np.ascontiguousarray(q.reshape(-1, self.param.ndim))
+        out = np.empty((rows.shape[0], self.channels))
+        self._lookup_rows(rows, method or self.method, out)
+        return out.reshape(q.shape[:-1] + (self.channels,))
+
+    def _lookup_rows(self, rows: NDArray, method: str, out: NDArray) -> None:
+        if self.is_lazy:
+            self._lookup_lazy(rows, method, out)
+        else:
+            self._lookup_dense(self.values, self.mask, self._grid, rows, method, out)
+        bad = ~np.isfinite(out[:, 0])
+        if np.any(bad):
+            out[bad] = self._nearest_valid_values(rows[bad])
+        if method == "cubic":
+            np.maximum(out, 0.0, out=out)  # splines may overshoot below 0; f_r >= 0
+
+    def _lookup_dense(self, values, mask, grid, rows, method, out) -> None:
+        flat = values.reshape(-1, self.channels)
+        fmask = None if mask.all() else mask.reshape(-1)
+        if method == "cubic":
+            out[:] = interpolate_cubic(self.param.axes, values, rows, fmask)
+        else:
+            interpolate_flat(grid, flat, fmask, rows, method, out)
+
+    def _lookup_lazy(self, rows, method, out) -> None:
+        """Group queries by their bracketing axis-0 slabs; read only those slabs."""
+        a0 = self.param.axes[0]
+        i0s, i1s, _ = locate_axis(a0, rows[:, 0])
+        pairs = np.stack([i0s, i1s], axis=1)
+        keys, inverse = np.unique(pairs, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        for k, (i0, i1) in enumerate(keys):
+            sel = np.nonzero(inverse == k)[0]
+            sub_axes, sub_rows, idx = self._sub_axes(a0, int(i0), int(i1), rows[sel])
+            vals = self.values.read_slabs(idx)
+            sub_param_axes = (sub_axes,) + tuple(self.param.axes[1:])
+            sub_out = np.empty((sel.size, self.channels))
+            self._lookup_dense(vals, self.mask[idx], pack_axes(sub_param_axes), sub_rows, method, sub_out)
+            out[sel] = sub_out
+
+    @staticmethod
+    def _sub_axes(a0, i0, i1, rows):
+        """A 1- or 2-node axis-0 standing in for the slabs (i0, i1), with rewrapped queries."""
+        from tables.param import Axis
+
+        rows = rows.copy()
+        if i0 == i1:
+            return Axis(a0.name, a0.nodes[i0:i0 + 1]), rows, [i0]
+        lo = a0.nodes[i0]
+        hi = a0.nodes[i1] if i1 > i0 else a0.nodes[0] + a0.period
+        if a0.period > 0.0:
+            rows[:, 0] = lo + np.mod(rows[:, 0] - lo, a0.period)
+        return Axis(a0.name, np.array([lo, hi])), rows, [i0, i1]
+
+    def _nearest_valid_values(self, rows: NDArray) -> NDArray[np.float64]:
+        """Value of the valid cell nearest (index space) to the nearest node of each row."""
+        if self._fallback is None:
+            self._fallback = nearest_valid_index(self.mask)
+        node = np.zeros(rows.shape[0], dtype=np.int64)
+        for d, a in enumerate(self.param.axes):
+            x = np.nan_to_num(rows[:, d], nan=a.nodes[0], posinf=a.nodes[-1], neginf=a.nodes[0])
+            if a.period > 0.0:
+                x = a.nodes[0] + np.mod(x - a.nodes[0], a.period)
+            i = np.clip(np.searchsorted(a.nodes, x), 1, max(a.size - 1, 1))
+            i = np.where(np.abs(x - a.nodes[i - 1]) <= np.abs(a.nodes[np.minimum(i, a.size - 1)] - x), i - 1, i)
+            node += np.clip(i, 0, a.size - 1) * int(self._grid.stride[d])
+        cells = self._fallback[node]
+        if self.is_lazy:
+            return self.values.read_cells(cells)
+        return self.values.reshape(-1, self.channels)[cells]
+
+    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        wi, wo = as_rows(wi, out.shape[0]), as_rows(wo, out.shape[0])
+        up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
+        out[:] = 0.0
+        if not np.any(up):
+            return
+        coords = self.param.coords(wi[up], wo[up])
+        res = np.empty((coords.shape[0], self.channels))
+        self._lookup_rows(coords, self.method, res)
+        out[up] = res
+
+    # ------------------------------------------------------------------ derived quantities
+    def albedo(self, wi: ArrayLike, n_theta: int = 48, n_phi: int = 96) -> NDArray[np.float64]:
+        """Directional albedo ρ(wi) = ∫ f_r(wi, wo) cos θo dωo (Nicodemus 1977, Eq. 11).
+
+        Gauss-Legendre in μ = cos θo (``n_theta`` points) times the trapezoid rule in φo
+        (``n_phi`` points, exact for periodic integrands to their bandwidth).
+
+        Parameters
+        ----------
+        wi : array_like, shape (..., 3)
+
+        Returns
+        -------
+        ndarray, shape (..., C), dimensionless
+        """
+        return directional_albedo(self, wi, n_theta, n_phi)
+
+    def slice(self, method: str | None = None, **fixed: float) -> NDArray[np.float64]:
+        """Values on the nodes of the free axes with the named axes fixed (grid coordinates).
+
+        Example: ``halfdiff3`` ``table.slice(phi_d=math.pi/2)`` is a θh x θd image
+        ``(n_theta_h, n_theta_d, C)`` interpolated along φd.
+
+        Returns
+        -------
+        ndarray, shape ``(n_free_0, ..., n_free_k, C)``
+        """
+        names = [a.name for a in self.param.axes]
+        unknown = set(fixed) - set(names)
+        if unknown:
+            raise GridError(f"unknown axis {sorted(unknown)}; axes are {names}")
+        free = [a for a in self.param.axes if a.name not in fixed]
+        mesh = np.meshgrid(*[a.nodes for a in free], indexing="ij") if free else []
+        shape = tuple(a.size for a in free)
+        coords = np.empty(shape + (len(names),))
+        k = 0
+        for d, name in enumerate(names):
+            if name in fixed:
+                coords[..., d] = float(fixed[name])
+            else:
+                coords[..., d] = mesh[k]
+                k += 1
+        return self.lookup(coords, method)
+
+    def hemisphere(self, wi: ArrayLike, size: int = 64) -> NDArray[np.float64]:
+        """f_r over the outgoing hemisphere for one wi, as a projected-disk image.
+
+        Pixel (row, col) ↦ wo with (x, y) = ((col + ½)/size·2 - 1, 1 - (row + ½)/size·2),
+        z = sqrt(1 - x² - y²); pixels outside the unit disk are 0.  Shape (size, size, C).
+        """
+        return hemisphere_image(self, wi, size)
+
+
+def as_rows(w: NDArray, m: int) -> NDArray[np.float64]:
+    """``w`` as a C-contiguous (m, 3) array (the BRDF base may hand over one (3,) row).
+
+    Works around ``sim.brdf.base._gather`` returning shape (3,) when a direction is
+    broadcast along every leading axis.
+    """
+    return np.ascontiguousarray(np.broadcast_to(w.reshape(-1, 3), (m, 3)))
+
+
+def directional_albedo(brdf: BRDF, wi: ArrayLike, n_theta: int = 48, n_phi: int = 96) -> NDArray[np.float64]:
+    """Directional albedo of any BRDF by Gauss-Legendre x trapezoid quadrature; see :meth:`Table.albedo`."""
+    wi = as_directions(wi, "wi")
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    mu = 0.5 * (x + 1.0)
+    w_mu = 0.5 * w
+    phi = (np.arange(n_phi) + 0.5) * (2.0 * math.pi / n_phi)
+    sin_t = np.sqrt(1.0 - mu * mu)
+    wo = np.stack(np.broadcast_arrays(sin_t[:, None] * np.cos(phi), sin_t[:, None] * np.sin(phi),
+                                      mu[:, None]), axis=-1)  # (n_theta, n_phi, 3)
+    lead = wi.shape[:-1]
+    shape = lead + wo.shape
+    f = brdf.eval(np.broadcast_to(wi.reshape(lead + (1, 1, 3)), shape), np.broadcast_to(wo, shape))
+    weights = (w_mu * mu)[:, None] * (2.0 * math.pi / n_phi)
+    return np.einsum("...tpc,tp->...c", f, weights)
+
+
+def hemisphere_image(brdf: BRDF, wi: ArrayLike, size: int = 64) -> NDArray[np.float64]:
+    """f_r(wi, wo) over the projected outgoing hemisphere; see :meth:`Table.hemisphere`."""
+    wi = as_directions(wi, "wi")
+    if wi.shape != (3,):
+        raise GridError(f"hemisphere needs a single wi of shape (3,); got {wi.shape}")
+    c = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    x, y = np.meshgrid(c, -c)
+    r2 = x * x + y * y
+    inside = r2 < 1.0
+    wo = np.stack([x[inside], y[inside], np.sqrt(1.0 - r2[inside])], axis=-1)
+    wo /= np.linalg.norm(wo, axis=-1, keepdims=True)
+    img = np.zeros((size, size, brdf.channels))
+    img[inside] = brdf.eval(np.broadcast_to(wi, wo.shape), wo)
+    return img
