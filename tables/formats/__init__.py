@@ -1,0 +1,1 @@
+"""Readers (and writers) of measured BRDF files: MERL, RGL-EPFL, Cornell ASTM."""
