@@ -40,6 +40,8 @@ def dielectric_scalar(cos_i: float, eta: float) -> tuple[float, float]:
     ``eta`` = n_t / n_i.  Total internal reflection (``eta < 1`` past the critical angle)
     gives (1, 1); ``eta == 1`` gives (0, 0) exactly.  Born & Wolf Eq. (1.5.21).
     """
+    if eta == 1.0:  # index-matched: no interface (cos_t = c would be off by rounding)
+        return 0.0, 0.0
     c = min(max(cos_i, 0.0), 1.0)
     sin2_t = (1.0 - c * c) / (eta * eta)
     if sin2_t >= 1.0:
