@@ -1,0 +1,95 @@
+"""Driver of the light source: lamp output, shutter, filter channel, monitor photodiode.
+
+Commands are SCPI-like (``docs/protocol.md``, "Lamp").  Every setting is idempotent and
+resent on a lost reply.  A lamp that reset itself (flag ``WR``) is dark with its shutter
+closed; that is raised as :class:`~drivers.errors.DeviceResetError`, because switching a
+lamp back on needs a warm-up the caller must plan for (then :meth:`Lamp.clear`).
+"""
+
+from __future__ import annotations
+
+from drivers.device import Device
+from drivers.errors import DriverError, ProtocolError
+from drivers.protocol import parse_float, parse_int
+from drivers.transport import Transport
+
+
+class Lamp(Device):
+    """The light source at ``address`` (3 by default) on ``port``.
+
+    Parameters
+    ----------
+    port : str or Transport
+        A pyserial URL or an open transport.
+    address : int
+        Device address.
+    **options
+        ``checksum``, ``timeout``, ``retries`` of :class:`~drivers.device.Device`.
+    """
+
+    raise_flags = frozenset({"WR"})
+
+    def __init__(self, port: str | Transport, address: int = 3, **options: object) -> None:
+        super().__init__(port, address, **options)  # type: ignore[arg-type]
+
+    def identify(self) -> str:
+        """The ``*IDN?`` string."""
+        return " ".join(self.call("*IDN?").data)
+
+    def set_output(self, on: bool) -> None:
+        """Switch the lamp on or off."""
+        self.call("OUTP", "ON" if self._flag(on, "output") else "OFF")
+
+    def output(self) -> bool:
+        """Whether the lamp is on."""
+        return self._word("OUTP?", "ON", "OFF")
+
+    def set_shutter(self, open_: bool) -> None:
+        """Open or close the shutter."""
+        self.call("SHUT", "OPEN" if self._flag(open_, "shutter") else "CLOSE")
+
+    def shutter_open(self) -> bool:
+        """Whether the shutter is open."""
+        return self._word("SHUT?", "OPEN", "CLOSE")
+
+    def set_channel(self, channel: int | None) -> None:
+        """Select one filter-wheel channel (0-based), or None for all channels at once."""
+        if channel is not None and (isinstance(channel, bool) or not isinstance(channel, int) or channel < 0):
+            raise DriverError(f"channel {channel!r} must be None or an integer >= 0")
+        self.call("CHAN", "ALL" if channel is None else channel)
+
+    def channel(self) -> int | None:
+        """The selected channel, None for all channels."""
+        token = self._data("CHAN?")[0]
+        return None if token == "ALL" else parse_int(token, "channel")
+
+    def monitor(self) -> tuple[float, ...]:
+        """The monitor photodiode current (A), one value per selected channel."""
+        return tuple(parse_float(tok, "monitor") for tok in self._data("MON?")[0].split(","))
+
+    def clear(self) -> None:
+        """``*CLS``: clear latched flags (after handling a reset)."""
+        self.request("*CLS", check_flags=False)
+
+    def reset(self) -> None:
+        """``*RST``: lamp off, shutter closed, all channels."""
+        self.call("*RST")
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _data(self, command: str) -> tuple[str, ...]:
+        data = self.call(command).data
+        if not data:
+            raise ProtocolError(f"{command} answered no data")
+        return data
+
+    def _word(self, command: str, true: str, false: str) -> bool:
+        token = self._data(command)[0]
+        if token not in (true, false):
+            raise ProtocolError(f"{command} answered {token!r}, expected {true} or {false}")
+        return token == true
+
+    @staticmethod
+    def _flag(value: bool, what: str) -> bool:
+        if not isinstance(value, bool):
+            raise DriverError(f"{what} must be True or False, not {value!r}")
+        return value

@@ -1,0 +1,151 @@
+"""Mock firmware of the four-axis motion controller (``docs/protocol.md``, "Motion").
+
+Axes 1-4 are the instrument's :data:`~drivers.motion.AXES`; positions cross the wire as
+integer steps of 1 µrad.  The firmware validates every command, then hands it to the
+simulated instrument and maps the instrument's errors to reason codes.  Injected stalls and
+limit hits use the instrument's fault hooks, so the move really ends early and the
+instrument reports where the stage stopped.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from drivers.mock import simapi
+from drivers.mock.firmware import Firmware, Reject, expect_args, integer
+from drivers.motion import AXES, STEPS_PER_RAD
+from drivers.protocol import Request
+
+#: Latched flags that refuse moves until ``warnings clear``.
+BLOCKING = frozenset({"FS", "WL", "FD"})
+#: Steps beyond which no axis can be commanded (a 32-bit controller register).
+MAX_STEPS = 2**31 - 1
+
+
+#: Where along its distance an injected stall or limit hit stops the axis.
+FAULT_FRACTION = 0.5
+
+
+def steps(angle: float) -> int:
+    """Radians to the nearest step."""
+    return round(angle * STEPS_PER_RAD)
+
+
+class MotionFirmware(Firmware):
+    """The motion controller (default address 1)."""
+
+    name = "motion"
+    axes = (0, 1, 2, 3, 4)
+    identity = ("GONIO-MC4", "fw1.0")
+
+    def register(self) -> None:
+        self.handlers = {
+            "": self.poll,
+            "HOME": self.home,
+            "MOVE": self.move,
+            "STOP": self.stop,
+            "GET": self.get,
+            "WARNINGS": self.warnings,
+            "SYSTEM": self.system,
+        }
+        self._targets: dict[str, int] = {}
+
+    # -- state -----------------------------------------------------------------------------
+    def _axes_of(self, axis: int) -> tuple[str, ...]:
+        return AXES if axis == 0 else (AXES[axis - 1],)
+
+    def busy(self, axis: int) -> bool:
+        return simapi.busy(self.instrument)
+
+    def flags(self, axis: int) -> tuple[str, ...]:
+        current = self.latched | simapi.fault_flags(self.instrument)
+        if not simapi.homed(self.instrument, self._axes_of(axis)):
+            current.add("WH")
+        return tuple(sorted(current))
+
+    def reset_device(self) -> None:
+        simapi.reset_motion(self.instrument)
+        self.clock.after_reset()
+        self._targets = {}
+        self.latched = {"WR"}
+
+    # -- handlers --------------------------------------------------------------------------
+    def home(self, req: Request) -> tuple[str, ...]:
+        expect_args(req, 0)
+        if "FD" in self.flags(0):
+            raise Reject("FAULT")
+        axes = self._axes_of(req.axis)
+        with simapi.mapped_errors():
+            self.instrument.home(list(axes))
+        self._targets = {}
+        return ()
+
+    def move(self, req: Request) -> tuple[str, ...]:
+        axes = self._axes_of(req.axis)
+        if not req.args or req.args[0].lower() != "abs":
+            raise Reject("BADCOMMAND")
+        args = expect_args(req, 1 + len(axes))
+        wanted = {axis: integer(tok, -MAX_STEPS, MAX_STEPS) for axis, tok in zip(axes, args[1:])}
+        if BLOCKING.intersection(self.flags(req.axis)):
+            raise Reject("FAULT")
+        if self.busy(0):
+            if all(self._targets.get(a) == s for a, s in wanted.items()):
+                return ()  # the same move resent (its reply was lost): already under way
+            raise Reject("BUSY")
+        self._start(wanted)
+        return ()
+
+    def _start(self, wanted: dict[str, int]) -> None:
+        here = simapi.positions(self.instrument)
+        targets = {a: s / STEPS_PER_RAD for a, s in wanted.items() if s != steps(here[a])}
+        if not targets:
+            return
+        fault = "stall" if self.faults.fires("stall") else "limit" if self.faults.fires("limit") else None
+        with simapi.mapped_errors():
+            if fault:
+                simapi.arm_fault(self.instrument, fault, targets, FAULT_FRACTION)
+            self.instrument.move_to(targets)  # a refused move leaves the fault armed
+        self._targets = dict(wanted)
+
+    def stop(self, req: Request) -> tuple[str, ...]:
+        expect_args(req, 0)
+        self.instrument.stop()
+        self._targets = {}
+        return ()
+
+    def get(self, req: Request) -> tuple[str, ...]:
+        (setting,) = expect_args(req, 1)
+        axes = self._axes_of(req.axis)
+        setting = setting.lower()
+        if setting == "device.id":
+            return self.identity
+        values = self._setting(setting)
+        if values is None:
+            raise Reject("BADCOMMAND")
+        return tuple(str(values[a]) for a in axes)
+
+    def _setting(self, setting: str) -> dict[str, Any] | None:
+        inst = self.instrument
+        if setting == "pos":
+            return {a: steps(p) for a, p in simapi.positions(inst).items()}
+        if setting in ("limit.min", "limit.max", "maxspeed", "accel"):
+            field = {"limit.min": "soft_min", "limit.max": "soft_max", "maxspeed": "max_speed", "accel": "acceleration"}
+            return {a: steps(getattr(simapi.stage(inst, a), field[setting])) for a in AXES}
+        return None
+
+    def warnings(self, req: Request) -> tuple[str, ...]:
+        args = expect_args(req, 0, 1)
+        if args and args[0].lower() != "clear":
+            raise Reject("BADCOMMAND")
+        active = self.flags(req.axis)
+        if args:
+            simapi.clear_faults(self.instrument)
+            self.latched.clear()
+        return ("%02d" % len(active), *active)
+
+    def system(self, req: Request) -> tuple[str, ...]:
+        (what,) = expect_args(req, 1)
+        if what.lower() != "reset":
+            raise Reject("BADCOMMAND")
+        self.reset_device()
+        return ()
