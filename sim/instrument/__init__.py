@@ -58,6 +58,7 @@ Calibration
     ``Calibration.apply(values)`` gives absolute f_r.
 """
 
+from sim.instrument.calibration import CALIBRATION_POSES, Calibration, calibrate, spectralon_reference
 from sim.instrument.config import (
     AXES, DEG, DetectorConfig, GeometryConfig, InstrumentConfig, SourceConfig, StageConfig, phi_stage, theta_stage,
 )
@@ -76,4 +77,5 @@ __all__ = [
     "theta_stage", "phi_stage", "VirtualInstrument", "Reading", "Readings", "reachable", "blind_reason",
     "BLIND_REASONS", "FLAG_NAMES", "trapezoid_time", "InstrumentError", "LimitError", "UnreachablePoseError",
     "NotHomedError", "BusyError", "DriverFaultError", "TimeValueError", "SettingError",
+    "Calibration", "calibrate", "spectralon_reference", "CALIBRATION_POSES",
 ]

@@ -80,6 +80,11 @@ class VirtualInstrument:
         self._sample = sample
 
     @property
+    def channel_wavelengths(self) -> np.ndarray:
+        """Centre wavelength of each source channel (nm), shape (C,)."""
+        return self._figures["wavelengths_nm"].copy()
+
+    @property
     def now(self) -> float:
         """Instrument time (s)."""
         return self._now

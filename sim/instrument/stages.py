@@ -47,7 +47,10 @@ class Segment:
 
     @property
     def ready(self) -> float:
-        return self.motion_end + self.settle if self.moved else self.t0
+        if not self.moved:
+            return self.t0
+        # t0 + (T + settle), the same rounding as plan_moves' delays
+        return self.t0 + (min(trapezoid_time(self.distance, self.speed, self.accel), self.cut) + self.settle)
 
 
 class StageSet:
@@ -123,6 +126,7 @@ class StageSet:
         plan_moves(self.motor, self.side, self.eps, target[None, :], f["max_speed"], f["acceleration"],
                    f["settle_time"], f["backlash"], f["repeatability"], self.seed, self.serial, load, motion, ready)
         self.serial += 1
+        duration = 0.0
         for a in range(4):
             distance = abs(target[a] - before[a])
             if distance == 0.0:
@@ -131,7 +135,8 @@ class StageSet:
             seg = Segment(now, distance, s.max_speed, s.acceleration, start[a], load[0, a], math.inf, s.settle_time, True)
             self._apply_fault(a, seg, before[a], target[a])
             self.segments[a] = seg
-        return max(seg.motion_end for seg in self.segments) - now if motion[0] > 0.0 else 0.0
+            duration = max(duration, min(trapezoid_time(distance, s.max_speed, s.acceleration), seg.cut))
+        return duration
 
     def _apply_fault(self, a: int, seg: Segment, before: float, target: float) -> None:
         if a not in self.armed:
