@@ -66,7 +66,7 @@ def _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, ax, ay):
 def _half_and_cos(ix, iy, iz, ox, oy, oz):
     """Unit half vector and cos θd = wi·h, written symmetrically in wi and wo."""
     hx, hy, hz = ix + ox, iy + oy, iz + oz
-    inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+    inv = 1.0 / math.sqrt(max(hx * hx + hy * hy + hz * hz, 1e-300))  # wi = -wo: h = 0, not NaN
     hx *= inv
     hy *= inv
     hz *= inv
