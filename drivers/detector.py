@@ -197,7 +197,7 @@ class Detector(Device):
         return reading
 
     # -- reset recovery --------------------------------------------------------------------
-    def _recover(self, action: Callable[[], T], attempts: int = 3) -> T:
+    def _recover(self, action: Callable[[], T], attempts: int = 4) -> T:
         for _ in range(attempts - 1):
             try:
                 return action()

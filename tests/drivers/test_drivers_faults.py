@@ -1,0 +1,194 @@
+"""Each injected fault is recovered transparently or raised as its typed error in time."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from drivers.detector import Detector
+from drivers.errors import (
+    DeviceFaultError,
+    DeviceResetError,
+    DriverTimeoutError,
+    LimitError,
+    NotHomedError,
+    SaturationError,
+    StallError,
+)
+from drivers.lamp import Lamp
+from drivers.mock import FaultConfig
+from drivers.motion import AXES, MotionController
+
+FAST = dict(timeout=0.05, retries=4)
+POSE = {"light_theta": 0.6, "light_phi": 0.5, "detector_theta": 0.5, "detector_phi": 3.6}
+
+
+def faults(server, device: str, **config) -> None:
+    with server.lock:
+        server.firmware[device].faults.configure(FaultConfig(**config))
+
+
+def true_steps(server) -> dict[str, int]:
+    with server.lock:
+        return {a: round(p * 1e6) for a, p in server.instrument.positions().items()}
+
+
+@pytest.fixture
+def motion(truth):
+    with MotionController(truth.ports["motion"], **FAST) as m:
+        m.home()
+        yield m
+
+
+@pytest.fixture
+def detector(truth, motion):
+    with Lamp(truth.ports["lamp"], **FAST) as lamp, Detector(truth.ports["detector"], **FAST) as d:
+        lamp.set_output(True)
+        lamp.set_shutter(True)
+        yield d
+
+
+@pytest.mark.parametrize("kind", ["corrupt", "drop", "duplicate", "delay"])
+def test_line_faults_are_recovered_transparently(truth, motion, kind):
+    faults(truth, "motion", **{kind: 0.1, "delay_s": 0.08, "duplicate_s": 0.001, "seed": 3})
+    for k in range(60):
+        target = dict(POSE, light_theta=0.3 + 0.01 * k)
+        motion.move_to(target)
+        got = motion.positions()
+        assert {a: round(v * 1e6) for a, v in got.items()} == true_steps(truth)
+        assert got["light_theta"] == pytest.approx(target["light_theta"], abs=1e-3)
+    fired = truth.firmware["motion"].faults.counts[kind]
+    assert fired > 5
+    if kind != "duplicate":
+        assert motion.stats.retries > 0
+
+
+def test_silent_device_times_out_within_the_bound(truth):
+    faults(truth, "motion", drop=1.0)
+    with MotionController(truth.ports["motion"], timeout=0.05, retries=2) as motion:
+        start = time.monotonic()
+        with pytest.raises(DriverTimeoutError):
+            motion.positions(require_homed=False)
+        assert time.monotonic() - start < 3 * 0.05 + 0.2
+
+
+def test_lost_trigger_replies_are_verified_not_repeated(truth, detector):
+    faults(truth, "detector", drop=0.25, seed=5)
+    start = detector.count()
+    for k in range(1, 16):
+        reading = detector.read()
+        assert reading.count == start + k
+    assert detector.stats.verified > 0
+    faults(truth, "detector")
+    assert detector.count() == start + 15
+
+
+def test_lost_home_reply_is_verified(truth):
+    faults(truth, "motion", drop=1.0)
+    with MotionController(truth.ports["motion"], timeout=0.05, retries=2) as motion:
+        with pytest.raises(DriverTimeoutError):
+            motion.home(wait=False)  # every reply lost, status queries included
+    faults(truth, "motion", drop=0.5, seed=2)
+    with MotionController(truth.ports["motion"], **FAST) as motion:
+        motion.home()
+        assert motion.status().homed
+
+
+def test_motion_reset_is_reported_as_not_homed(truth, motion):
+    motion.move_to(POSE)
+    faults(truth, "motion", reset=1.0)
+    with pytest.raises(NotHomedError):
+        motion.positions()
+    faults(truth, "motion")
+    state = motion.status()
+    assert not state.homed and "WR" in state.flags
+    with pytest.raises(NotHomedError):
+        motion.move_to(POSE)
+    assert set(motion.clear_warnings()) >= {"WR", "WH"}
+    motion.home()
+    motion.move_to(POSE)
+    assert motion.positions()["light_theta"] == pytest.approx(0.6, abs=1e-3)
+
+
+def test_detector_reset_is_recovered_transparently(truth, detector):
+    detector.set_integration_time(0.02)
+    detector.set_gain_range(4)
+    faults(truth, "detector", reset=0.03, seed=1)
+    for _ in range(40):
+        reading = detector.read()
+        assert reading.gain_range == (4,)
+    assert detector.resets_recovered > 0
+    faults(truth, "detector")
+    assert detector.integration_time() == 0.02 and detector.gain_range() == 4
+    with truth.lock:
+        assert truth.firmware["detector"].truth[reading.count].integration_time == 0.02
+
+
+def test_motion_reset_keeps_detector_settings(truth, detector, motion):
+    detector.set_integration_time(0.03)
+    motion.reset()
+    motion.home()
+    assert detector.read().count >= 1
+    with truth.lock:
+        fw = truth.firmware["detector"]
+        assert fw.truth[fw.count].integration_time == 0.03
+
+
+def test_lamp_reset_is_raised(truth):
+    with Lamp(truth.ports["lamp"], **FAST) as lamp:
+        lamp.set_output(True)
+        faults(truth, "lamp", reset=1.0)
+        with pytest.raises(DeviceResetError):
+            lamp.output()
+        faults(truth, "lamp")
+        lamp.clear()
+        assert lamp.output() is False
+        lamp.set_output(True)
+        assert lamp.output() is True
+
+
+@pytest.mark.parametrize("kind, error, flag", [("stall", StallError, "FS"), ("limit", LimitError, "WL")])
+def test_stall_and_limit_are_raised_then_cleared(truth, motion, kind, error, flag):
+    faults(truth, "motion", **{kind: 1.0})
+    start = time.monotonic()
+    with pytest.raises(error) as err:
+        motion.move_to(POSE)
+    assert flag in err.value.flags and time.monotonic() - start < 1.0
+    faults(truth, "motion")
+    with pytest.raises(error):  # latched: moves are refused until cleared
+        motion.move_to(POSE)
+    assert flag in motion.clear_warnings()
+    motion.home()
+    motion.move_to(POSE)
+    assert motion.positions()["detector_phi"] == pytest.approx(3.6, abs=1e-3)
+
+
+def test_stall_stops_the_axis_early(truth, motion):
+    faults(truth, "motion", stall=1.0)
+    with pytest.raises(StallError):
+        motion.move_to(dict(POSE, light_theta=1.2))
+    here = motion.positions(require_homed=False)
+    stopped = [a for a in AXES if abs(here[a] - dict(POSE, light_theta=1.2)[a]) > 0.01]
+    assert stopped  # one axis stopped about halfway
+
+
+def test_driver_fault_refuses_motion(truth, motion):
+    with truth.lock:
+        truth.instrument.inject_driver_fault("light_phi")
+    with pytest.raises(DeviceFaultError) as err:
+        motion.move_to(POSE)
+    assert "FD" in err.value.flags
+    motion.reset()
+    motion.home()
+    motion.move_to(POSE)
+
+
+def test_saturation_is_raised_with_the_reading(truth, detector):
+    faults(truth, "detector", saturate=1.0)
+    with pytest.raises(SaturationError) as err:
+        detector.read()
+    assert err.value.reading.saturated and "OVER" in err.value.flags
+    assert detector.read(allow_saturated=True).saturated
+    faults(truth, "detector")
+    assert not detector.read().saturated
