@@ -10,6 +10,9 @@ from tables.errors import ExportError, FormatError, GridError, StoreError, Table
 
 from tables.param import Axis, Parameterization, halfdiff3, halfdiff4, spherical4
 from tables.table import Table, directional_albedo, hemisphere_image
+from tables.samples import ScatteredSamples
+from tables.h5tables import FILTERS, TableFile, open, read_table, save
+from tables.store import CampaignReader, CampaignStore, new_batch, reading_dtype
 
 #: Marker that this is the gonio project's `tables` package, not PyTables.
 IS_GONIO_TABLES = True
@@ -17,5 +20,7 @@ IS_GONIO_TABLES = True
 __all__ = [
     "IS_GONIO_TABLES", "TableError", "GridError", "FormatError", "StoreError", "ExportError",
     "Axis", "Parameterization", "spherical4", "halfdiff3", "halfdiff4",
-    "Table", "directional_albedo", "hemisphere_image",
+    "Table", "directional_albedo", "hemisphere_image", "ScatteredSamples",
+    "FILTERS", "TableFile", "open", "read_table", "save",
+    "CampaignStore", "CampaignReader", "new_batch", "reading_dtype",
 ]
