@@ -107,6 +107,7 @@ def test_sigkill_mid_write_loses_at_most_the_unflushed_batch(tmp_path, delay):
         flushed = int(line.split()[1])
         if flushed >= 3 * batch:
             break
+    assert flushed >= 3 * batch, f"the writer stopped early (rc={proc.poll()})"
     time.sleep(delay)
     proc.send_signal(signal.SIGKILL)
     rest = proc.stdout.read()
