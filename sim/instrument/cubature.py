@@ -83,7 +83,7 @@ def _graded_points(rays, centers, half_angle, nodes, weights, n_psi, edges, out,
     the cap point q closest to the mirror direction of the ray.  ``out[m, p]`` receives the
     directions and ``w_out[m, p]`` the weights (they sum to about 1: the cap average).
     """
-    cos_d = math.cos(half_angle)
+    hav_cap = math.sin(0.5 * half_angle) ** 2
     area = 4.0 * math.pi * math.sin(0.5 * half_angle) ** 2
     n_gl = nodes.shape[0]
     n_panel = edges.shape[0] - 1
@@ -95,21 +95,28 @@ def _graded_points(rays, centers, half_angle, nodes, weights, n_psi, edges, out,
         tn = math.sqrt(tx * tx + ty * ty + tz * tz)
         dist = math.atan2(tn, dot)
         if dist > half_angle and tn > 0.0:
-            r = half_angle * (1.0 - 1e-12)
-            c_r, s_r = math.cos(r), math.sin(r) / tn
+            dist = half_angle * (1.0 - 1e-12)
+            c_r, s_r = math.cos(dist), math.sin(dist) / tn
             qx, qy, qz = c_r * cx + s_r * tx, c_r * cy + s_r * ty, c_r * cz + s_r * tz
         else:
             qx, qy, qz = px, py, pz
+        # A cos ρ + B sin ρ = cos δ with A = cos d; in t = tan(ρ/2):
+        # (A + cos δ) t² - 2 B t - (A - cos δ) = 0, with A ∓ cos δ from haversines.
+        # From the stored vectors (not from ``dist``), so that the rule covers exactly the
+        # cap even when q and c are closer than float64 resolves their angle.
+        dx, dy, dz = cx - qx, cy - qy, cz - qz
+        hav_q = 0.25 * (dx * dx + dy * dy + dz * dz)
+        minus = 2.0 * (hav_cap - hav_q)
+        plus = 2.0 - 2.0 * (hav_cap + hav_q)
         ax, ay, az, bx, by, bz = _basis(qx, qy, qz)
-        a = qx * cx + qy * cy + qz * cz
         p = 0
         for j in range(n_psi):
             cp, sp = math.cos(2.0 * math.pi * (j + 0.5) / n_psi), math.sin(2.0 * math.pi * (j + 0.5) / n_psi)
             ex, ey, ez = cp * ax + sp * bx, cp * ay + sp * by, cp * az + sp * bz
-            b = ex * cx + ey * cy + ez * cz
-            big_c = math.hypot(a, b)
-            reach = math.atan2(b, a) + math.acos(min(cos_d / big_c, 1.0)) if big_c >= cos_d else 0.0
-            reach = max(reach, 0.0)
+            b = ex * dx + ey * dy + ez * dz  # e·c, as e ⟂ q
+            root = math.sqrt(max(b * b + plus * minus, 0.0))
+            t = (b + root) / plus if b >= 0.0 else (minus / (root - b) if root - b > 0.0 else 0.0)
+            reach = 2.0 * math.atan(max(t, 0.0))
             for i in range(n_panel):
                 lo, hi = reach * edges[i], reach * edges[i + 1]
                 for g in range(n_gl):
@@ -244,8 +251,9 @@ def cone_average(
 def cap_intersection(r1: float, r2: float, d: NDArray) -> NDArray[np.float64]:
     """Solid angle (sr) common to two caps of half-angles r1, r2 whose axes are d apart.
 
-    Tovchigrechko & Vakser (2001), Eq. 2; for caps below 1e-3 rad the planar lens area
-    (relative error < 1e-6) avoids the cancellation of the spherical formula.
+    Tovchigrechko & Vakser (2001), Eq. 2, with 1 - cos x = 2 sin²(x/2) in the numerators; for
+    r1 + r2 < 1e-3 rad the planar lens area (relative error < 1e-6) replaces it, as the
+    spherical excess π - t0 - t1 - t2 would cancel there.
     """
     d = np.asarray(d, dtype=np.float64)
     small = min(r1, r2)
@@ -261,11 +269,13 @@ def cap_intersection(r1: float, r2: float, d: NDArray) -> NDArray[np.float64]:
         tri = 0.5 * np.sqrt(np.maximum((-dd + r1 + r2) * (dd + r1 - r2) * (dd - r1 + r2) * (dd + r1 + r2), 0.0))
         out[part] = a1 + a2 - tri
         return out
-    c1, c2, s1, s2, cd, sd = math.cos(r1), math.cos(r2), math.sin(r1), math.sin(r2), np.cos(dd), np.sin(dd)
-    t0 = np.arccos(np.clip((cd - c1 * c2) / (s1 * s2), -1, 1))
-    t1 = np.arccos(np.clip((c2 - cd * c1) / (sd * s1), -1, 1))
-    t2 = np.arccos(np.clip((c1 - cd * c2) / (sd * s2), -1, 1))
-    out[part] = 2.0 * (math.pi - t0 - c1 * t1 - c2 * t2)
+    # 1 - cos x = 2 hav(x) keeps the numerators free of cancellation.
+    h1, h2, hd = math.sin(0.5 * r1) ** 2, math.sin(0.5 * r2) ** 2, np.sin(0.5 * dd) ** 2
+    s1, s2, sd = math.sin(r1), math.sin(r2), np.sin(dd)
+    t0 = np.arccos(np.clip(2.0 * (h1 + h2 - hd - 2.0 * h1 * h2) / (s1 * s2), -1, 1))
+    t1 = np.arccos(np.clip(2.0 * (hd + h1 - h2 - 2.0 * hd * h1) / (sd * s1), -1, 1))
+    t2 = np.arccos(np.clip(2.0 * (hd + h2 - h1 - 2.0 * hd * h2) / (sd * s2), -1, 1))
+    out[part] = 2.0 * ((math.pi - t0 - t1 - t2) + 2.0 * h1 * t1 + 2.0 * h2 * t2)
     return out
 
 
