@@ -39,7 +39,8 @@ class Segment:
         return trapezoid_distance(tau, self.distance, self.speed, self.accel) / self.distance
 
     def position(self, t: float) -> float:
-        return self.start + (self.end - self.start) * self.fraction(t)
+        f = self.fraction(t)
+        return self.end if f >= 1.0 else self.start + (self.end - self.start) * f
 
     @property
     def motion_end(self) -> float:
