@@ -18,11 +18,11 @@ beyond):
   peak h = n; widths from ~1e-9 to 1), toward t = 1 (the horizon boundary layer of the
   masking term), and toward the off-specular peaks the model is known to have (Lafortune
   lobes with Cz ≠ -Cxy).
-* In φ: globally adaptive Gauss-Kronrod (7, 15) panels, bisected where the error estimate is
+* In φ: globally adaptive Gauss-Kronrod (7, 15) panels, split in four where the error estimate is
   largest, started from a uniform partition with extra breakpoints graded toward φi ± π/2 at
   grazing incidence (where θmax(φ) changes over a width ~cotθi).  Integrated over θ, a lobe
   that is narrow along one tangent axis is a Lorentzian in φ of width ~ the anisotropy
-  ratio, which the adaptive bisection resolves.
+  ratio, which the adaptive subdivision resolves.
 
 A :class:`~sim.brdf.mix.Mix` is integrated component by component (the albedo is linear);
 a delta model (``is_delta``) returns its reflectance ``brdf.reflectance(wi)`` (Fresnel).
@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.brdf.base import BRDF, as_directions
+from sim.brdf.base import BRDF, as_directions, eval_pairs
 from sim.brdf.lafortune import Lafortune
 from sim.brdf.mix import Mix
 from sim.errors import ParameterError
@@ -77,6 +77,8 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(GL_ORDER)
 #: Breakpoints in t = θ/θmax: graded toward 0 (ratio 3, down to 1e-9) and toward 1 (ratio 4,
 #: down to 1e-6 from the horizon).
 _T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 11)]))
+#: Number of sub-panels a φ panel is split into when its error estimate is too large.
+SPLIT = 4
 #: Offsets (in t) of the panels graded toward an off-specular peak, both sides.
 _PEAK_OFFSETS = 3.0 ** -np.arange(1, 16)
 
@@ -112,33 +114,52 @@ def _peak_half_vectors(brdf: BRDF, wi: Array) -> list[tuple[float, float]]:
     return peaks
 
 
+def _panel_nodes(t_b: Array) -> tuple[Array, Array]:
+    """Gauss-Legendre nodes and weights on the panels between sorted breakpoints (last axis)."""
+    lo, hi = t_b[..., :-1, None], t_b[..., 1:, None]
+    half = 0.5 * (hi - lo)
+    shape = t_b.shape[:-1] + (-1,)
+    return (lo + half * (1.0 + _GL_X)).reshape(shape), (half * _GL_W).reshape(shape)
+
+
+_T_NODES, _T_WEIGHTS = _panel_nodes(_T_BREAKS)
+
+
+def _evaluate(brdf: BRDF, wi: Array, wo: Array) -> Array:
+    """f(wi, wo) for one incidence and directions wo (..., 3) built unit-length by construction."""
+    rows = wo.reshape(-1, 3)
+    if type(brdf).eval is not BRDF.eval:  # a model with its own eval: use the public, checked path
+        return brdf.eval(wi, wo)
+    out = eval_pairs(brdf._eval_rows, np.ascontiguousarray(np.broadcast_to(wi, rows.shape)), rows, brdf.channels)
+    return out.reshape(wo.shape[:-1] + (brdf.channels,))
+
+
 def _theta_integral(brdf: BRDF, wi: Array, phi: Array, peaks: list[tuple[float, float]]) -> Array:
     """∫_0^θmax(φ) f(wi, wo) wo_z 4 (wi·h) sinθ dθ for each azimuth φ of h: (N,) -> (N, C)."""
     sin_i, cos_i = math.hypot(wi[0], wi[1]), float(wi[2])
     phi_i = math.atan2(wi[1], wi[0])
     a = sin_i * np.cos(phi - phi_i)
     theta_max = 0.5 * (np.arctan2(a, cos_i) + 0.5 * math.pi)
-    breaks = [np.broadcast_to(_T_BREAKS, (phi.size, _T_BREAKS.size))]
-    for theta_p, phi_p in peaks:
-        # Closest point to the peak on the meridian φ: tanθ* = tanθp cos(φ - φp).
-        theta_star = np.arctan(math.tan(theta_p) * np.maximum(np.cos(phi - phi_p), 0.0))
-        tp = np.clip(theta_star / theta_max, 0.0, 1.0)[:, None]
-        breaks.append(np.clip(np.concatenate([tp - _PEAK_OFFSETS, tp, tp + _PEAK_OFFSETS], axis=1), 0.0, 1.0))
-    t_b = np.sort(np.concatenate(breaks, axis=1), axis=1)
-    lo, hi = t_b[:, :-1, None], t_b[:, 1:, None]
-    half = 0.5 * (hi - lo)
-    t = (lo + half * (1.0 + _GL_X)).reshape(phi.size, -1)
-    wt = (half * _GL_W).reshape(phi.size, -1) * theta_max[:, None]
+    if peaks:
+        breaks = [np.broadcast_to(_T_BREAKS, (phi.size, _T_BREAKS.size))]
+        for theta_p, phi_p in peaks:
+            # Closest point to the peak on the meridian φ: tanθ* = tanθp cos(φ - φp).
+            theta_star = np.arctan(math.tan(theta_p) * np.maximum(np.cos(phi - phi_p), 0.0))
+            tp = np.clip(theta_star / theta_max, 0.0, 1.0)[:, None]
+            breaks.append(np.clip(np.concatenate([tp - _PEAK_OFFSETS, tp, tp + _PEAK_OFFSETS], axis=1), 0.0, 1.0))
+        t, wt = _panel_nodes(np.sort(np.concatenate(breaks, axis=1), axis=1))
+    else:
+        t, wt = _T_NODES[None, :], _T_WEIGHTS[None, :]
     theta = t * theta_max[:, None]
     s, c = np.sin(theta), np.cos(theta)
-    h = np.stack([s * np.cos(phi)[:, None], s * np.sin(phi)[:, None], c], axis=-1)
     i_dot_h = a[:, None] * s + cos_i * c
-    wo = 2.0 * i_dot_h[..., None] * h - wi
-    wo_z = np.maximum(wo[..., 2], 0.0)
+    wo = np.empty(theta.shape + (3,))
+    wo[..., 0] = 2.0 * i_dot_h * s * np.cos(phi)[:, None] - wi[0]
+    wo[..., 1] = 2.0 * i_dot_h * s * np.sin(phi)[:, None] - wi[1]
+    wo_z = np.maximum(2.0 * i_dot_h * c - cos_i, 0.0)
     wo[..., 2] = wo_z
-    wo /= np.linalg.norm(wo, axis=-1, keepdims=True)
-    f = brdf.eval(np.broadcast_to(wi, wo.shape), wo)
-    weight = wt * wo_z * 4.0 * i_dot_h * s
+    f = _evaluate(brdf, wi, wo)
+    weight = (wt * theta_max[:, None]) * wo_z * 4.0 * i_dot_h * s
     return np.einsum("nt,ntc->nc", weight, f)
 
 
@@ -176,8 +197,8 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
         refine = norm_err > 0.5 * rtol / lo.size
         done = done + kron[~refine].sum(axis=0)
         lo_r, hi_r = lo[refine], hi[refine]
-        mid_r = 0.5 * (lo_r + hi_r)
-        lo, hi = np.concatenate([lo_r, mid_r]), np.concatenate([mid_r, hi_r])
+        cuts = lo_r[:, None] + (hi_r - lo_r)[:, None] * np.linspace(0.0, 1.0, SPLIT + 1)
+        lo, hi = cuts[:, :-1].ravel(), cuts[:, 1:].ravel()
 
 
 def albedo(brdf: BRDF, wi: ArrayLike, rtol: float = 1e-7, max_panels: int = 4096) -> Array:
