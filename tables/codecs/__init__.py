@@ -1,0 +1,74 @@
+"""Codecs: compressed, queryable forms of BRDF tables (one module per codec).
+
+One interface: ``encode(table, codec, **params)`` returns an :class:`EncodedTable`, which
+is a BRDF (``eval(wi, wo)``), reports its exact stored size (``nbytes``), stores itself in
+HDF5 (``to_hdf5(group)``, read back with :func:`load`) and ``decode()``\\ s to a Table.
+:func:`encode` times the encoding into ``encoded.encode_seconds`` (wall seconds).
+
+=============  ==================================================  ===========================
+codec          what is stored                                      claimed error
+=============  ==================================================  ===========================
+``lossless``   float64 values, shuffle + gzip                      none (bit-exact)
+``quantized``  log-u16 / float16 / rounded-mantissa codes          ``error_bound()`` pointwise
+``lowrank``    rank-r SVD factors of ln(f + ε)                     ``log_bound()`` RMS (nats)
+``pca``        k coefficients on a shared Nielsen 2015 basis       none claimed (measured)
+``fit``        GGX / Cook-Torrance / Lafortune parameters          none claimed (measured)
+=============  ==================================================  ===========================
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import h5py
+
+from tables.codecs.base import EncodedTable
+from tables.codecs.errors import CodecError, CodecFormatError, FitError
+from tables.codecs.fit import FitTable, encode_fit
+from tables.codecs.lossless import LosslessTable, encode_lossless
+from tables.codecs.lowrank import LowRankTable, encode_lowrank
+from tables.codecs.pca import PCABasis, PCATable, build_basis, encode_pca, training_brdfs
+from tables.codecs.quantize import QuantizedTable, encode_quantized
+
+#: Encoder of each codec name.
+ENCODERS: dict[str, Callable[..., EncodedTable]] = {
+    "lossless": encode_lossless, "quantized": encode_quantized, "lowrank": encode_lowrank,
+    "pca": encode_pca, "fit": encode_fit,
+}
+#: Encoded-table class of each codec name (what :func:`load` dispatches on).
+CLASSES: dict[str, type[EncodedTable]] = {
+    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable)
+}
+
+
+def encode(table, codec: str = "lossless", **params) -> EncodedTable:
+    """Encode ``table`` with ``codec`` (see the module table); sets ``encode_seconds``.
+
+    Raises
+    ------
+    CodecError
+        Unknown codec name (the message lists the allowed ones) or bad parameters.
+    """
+    if codec not in ENCODERS:
+        raise CodecError(f"unknown codec {codec!r}; allowed {sorted(ENCODERS)}")
+    start = time.perf_counter()
+    enc = ENCODERS[codec](table, **params)
+    enc.encode_seconds = time.perf_counter() - start
+    return enc
+
+
+def load(group: h5py.Group) -> EncodedTable:
+    """Read an encoded table written by ``EncodedTable.to_hdf5``."""
+    name = group.attrs.get("codec")
+    if name not in CLASSES:
+        raise CodecFormatError(group.name, f"unknown codec attribute {name!r}; allowed {sorted(CLASSES)}")
+    return CLASSES[name].from_hdf5(group)
+
+
+__all__ = [
+    "encode", "load", "ENCODERS", "CLASSES", "EncodedTable", "CodecError", "CodecFormatError", "FitError",
+    "LosslessTable", "QuantizedTable", "LowRankTable", "PCATable", "PCABasis", "FitTable",
+    "encode_lossless", "encode_quantized", "encode_lowrank", "encode_pca", "encode_fit",
+    "build_basis", "training_brdfs",
+]

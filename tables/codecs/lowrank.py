@@ -1,0 +1,157 @@
+"""Low-rank codec: truncated SVD of the log table in half/difference coordinates.
+
+The table is unfolded into a matrix whose rows are the leading ``split`` axes and whose
+columns are the remaining axes times the channels (for ``halfdiff3`` with split 2: rows
+(θh, θd), columns (φd, C)), mapped by ℓ = ln(f + ε_c) with ε_c = ``eps``·max_c, and
+truncated to rank r:
+
+    ℓ(x, y) ≈ Σ_k g_k(x) h_k(y)      (Kautz & McCool 1999, Eq. 4; Lawrence et al. 2004,
+                                       Sec. 4, who factor in the same half/diff variables)
+
+A query interpolates each factor on its own axes (g_k multilinearly on the row axes, h_k on
+the column axes) and sums the products, so evaluation never rebuilds the table; the product
+of multilinear factors is exactly the multilinear interpolation of the rank-r log table.
+
+Claimed bound (Eckart-Young): the RMS log error over the N valid above-horizon nodes is at
+most sqrt(Σ_{k>r} σ_k² / N), plus the float32 storage error of the factors.  Masked and
+below-horizon nodes are filled from their nearest valid node before factoring and decode
+to 0 below the horizon.
+
+References
+----------
+J. Kautz, M. McCool, "Interactive Rendering with Arbitrary BRDFs using Separable
+Approximations", EGWR 1999.  J. Lawrence, S. Rusinkiewicz, R. Ramamoorthi, "Efficient BRDF
+Importance Sampling Using a Factored Representation", SIGGRAPH 2004.
+"""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from tables.codecs.base import (
+    EncodedTable, above_horizon, dense_values, fill_invalid, read_array, read_mask, table_like, write_array,
+    write_mask,
+)
+from tables.codecs.errors import CodecError
+from tables.interpolate import interpolate_flat, pack_axes
+from tables.table import Table
+
+FLOAT32_EPS = 2.0 ** -24
+
+
+class LowRankTable(EncodedTable):
+    """Rank-r factors of the log table: ``row_factors`` (rows..., r), ``col_factors`` (cols..., r, C)."""
+
+    codec = "lowrank"
+
+    def _write(self, group: h5py.Group) -> None:
+        write_array(group, "row_factors", self._g)
+        write_array(group, "col_factors", self._h)
+        write_array(group, "eps", self._eps)
+        write_mask(group, self._mask)
+
+    def _read(self, group: h5py.Group) -> None:
+        self._g = read_array(group, "row_factors")
+        self._h = read_array(group, "col_factors")
+        self._eps = np.asarray(read_array(group, "eps"), dtype=np.float64)
+        self._mask = read_mask(group)
+
+    @property
+    def split(self) -> int:
+        return int(self.params["split"])
+
+    @property
+    def rank(self) -> int:
+        return int(self._g.shape[-1])
+
+    def log_bound(self) -> float:
+        """Claimed bound on the RMS of |ℓ̂ - ℓ| over valid above-horizon nodes (nats)."""
+        return float(self.params["rms_log_bound"])
+
+    def _factor_grids(self):
+        axes = self.param.axes
+        return pack_axes(tuple(axes[: self.split])), pack_axes(tuple(axes[self.split:]))
+
+    def log_values(self, coords: NDArray) -> NDArray[np.float64]:
+        """ℓ̂ at grid coordinates ``(M, D) -> (M, C)``, factor by factor."""
+        rows_grid, cols_grid = self._factor_grids()
+        r, c = self.rank, self.channels
+        g = interpolate_flat(rows_grid, np.ascontiguousarray(self._g.reshape(-1, r), dtype=np.float64), None,
+                             np.ascontiguousarray(coords[:, : self.split]), self.method if self.method != "cubic"
+                             else "linear")
+        h = interpolate_flat(cols_grid, np.ascontiguousarray(self._h.reshape(-1, r * c), dtype=np.float64), None,
+                             np.ascontiguousarray(coords[:, self.split:]), self.method if self.method != "cubic"
+                             else "linear")
+        return np.einsum("mk,mkc->mc", g, h.reshape(-1, r, c))
+
+    def lookup_rows(self, coords: NDArray) -> NDArray[np.float64]:
+        return np.maximum(np.exp(self.log_values(coords)) - self._eps, 0.0)
+
+    def decode(self) -> Table:
+        r = self.rank
+        g = self._g.reshape(-1, r).astype(np.float64)
+        h = self._h.reshape(-1, r, self.channels).astype(np.float64)
+        log_t = np.einsum("ak,bkc->abc", g, h).reshape(self.param.shape + (self.channels,))
+        values = np.maximum(np.exp(log_t) - self._eps, 0.0)
+        values[~(self._mask & above_horizon(self.param))] = 0.0
+        return table_like(self.param, values, self._mask.copy(), self.method, f"lowrank-{r}")
+
+
+def _log_matrix(table: Table, split: int, eps: float):
+    values, mask = dense_values(table)
+    keep = mask & above_horizon(table.param)
+    if not keep.any():
+        raise CodecError("the table has no valid above-horizon cell to factor")
+    e = eps * np.maximum(values[keep].max(axis=0), np.finfo(np.float64).tiny)
+    log_t = np.log(fill_invalid(np.maximum(values, 0.0), keep) + e)
+    rows = int(np.prod(table.param.shape[:split]))
+    return log_t.reshape(rows, -1), e, mask, keep
+
+
+def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = None, split: int = 2,
+                   eps: float = 1e-4) -> LowRankTable:
+    """Factor ``table`` to rank ``rank`` (or the smallest rank whose bound is <= ``tol`` nats).
+
+    Parameters
+    ----------
+    table : Table
+    rank : int, optional
+        Number of factor pairs kept (default 8 when ``tol`` is not given either).
+    tol : float, optional
+        Target RMS log error (nats) used to choose the rank.
+    split : int
+        Number of leading axes in the row factor, 1 <= split < D.
+    eps : float
+        Offset of the log mapping relative to the channel maximum (default 1e-4).
+    """
+    ndim = table.param.ndim
+    if not 1 <= split < ndim:
+        raise CodecError(f"split must lie in [1, {ndim - 1}]; got {split!r}")
+    if not 0.0 < eps < 1.0:
+        raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
+    mat, e, mask, keep = _log_matrix(table, split, eps)
+    u, s, vt = np.linalg.svd(mat, full_matrices=False)
+    n_keep = int(keep.sum())
+    tail = np.sqrt(np.maximum(np.cumsum((s ** 2)[::-1])[::-1], 0.0) / n_keep)  # tail[k] = bound at rank k
+    tail = np.append(tail, 0.0)
+    if rank is None:
+        rank = 8 if tol is None else int(np.argmax(tail <= tol))
+    if not 1 <= rank <= s.size:
+        raise CodecError(f"rank must lie in [1, {s.size}]; got {rank!r}")
+    root = np.sqrt(s[:rank])
+    g = (u[:, :rank] * root).astype(np.float32)
+    h = (vt[:rank].T * root).astype(np.float32)
+    shape = table.param.shape
+    row_norm = float(np.sqrt((g.astype(np.float64) ** 2).sum(axis=1)).max())
+    col_norm = float(np.sqrt((h.astype(np.float64) ** 2).sum(axis=1)).max())
+    bound = float(tail[rank]) + 3.0 * FLOAT32_EPS * row_norm * col_norm * math.sqrt(rank)
+    params = {"rank": int(rank), "split": int(split), "eps": float(eps), "rms_log_bound": bound}
+    enc = LowRankTable(table.param, table.channels, table.method, params)
+    enc._g = g.reshape(shape[:split] + (rank,))
+    enc._h = h.reshape(shape[split:] + (table.channels, rank)).swapaxes(-1, -2).copy()
+    enc._eps, enc._mask = e, mask
+    return enc
