@@ -57,7 +57,7 @@ def _gather(w: NDArray, shape: tuple[int, ...], flat_index: NDArray) -> NDArray:
     w_b = w.reshape((1,) * (len(shape) - len(lead)) + w.shape)
     multi = np.unravel_index(flat_index, shape) if shape else ()
     idx = tuple(m if s > 1 else 0 for m, s in zip(multi, w_b.shape[:-1]))
-    return np.ascontiguousarray(w_b[idx])
+    return np.ascontiguousarray(np.broadcast_to(w_b[idx], (flat_index.size, 3)))  # all-1 lead dims: one row
 
 
 def eval_pairs(
