@@ -161,7 +161,7 @@ def _evaluate(kind: int, cos_i: ArrayLike, p0: ArrayLike, p1: ArrayLike) -> tupl
     if not np.all(np.isfinite(cos_i)):
         raise ParameterError("cos_i must be finite")
     shape = cos_i.shape
-    flat = [np.ascontiguousarray(a).reshape(-1) for a in (cos_i, p0, p1)]
+    flat = [np.array(a).reshape(-1) for a in (cos_i, p0, p1)]  # copies: broadcast views are read-only
     rs, rp = np.empty(flat[0].shape), np.empty(flat[0].shape)
     _fresnel_loop(kind, flat[0], flat[1], flat[2], rs, rp)
     return rs.reshape(shape), rp.reshape(shape)

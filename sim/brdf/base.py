@@ -57,7 +57,8 @@ def _gather(w: NDArray, shape: tuple[int, ...], flat_index: NDArray) -> NDArray:
     w_b = w.reshape((1,) * (len(shape) - len(lead)) + w.shape)
     multi = np.unravel_index(flat_index, shape) if shape else ()
     idx = tuple(m if s > 1 else 0 for m, s in zip(multi, w_b.shape[:-1]))
-    return np.ascontiguousarray(np.broadcast_to(w_b[idx], (flat_index.size, 3)))  # all-1 lead dims: one row
+    rows = w_b[idx]  # a single row when every leading axis of w has length 1
+    return np.ascontiguousarray(rows) if rows.ndim == 2 else np.tile(rows, (flat_index.size, 1))
 
 
 def eval_pairs(
@@ -201,4 +202,4 @@ def common_channels(named: Sequence[tuple[str, NDArray]]) -> int:
 
 def broadcast_channels(arr: NDArray, channels: int) -> NDArray[np.float64]:
     """Repeat a length-1 per-channel array to ``channels`` entries (contiguous copy)."""
-    return np.ascontiguousarray(np.broadcast_to(arr, (channels,)), dtype=np.float64)
+    return np.array(np.broadcast_to(arr, (channels,)), dtype=np.float64)  # a copy, never a read-only view
