@@ -36,6 +36,7 @@ A. Ngan, F. Durand, W. Matusik, "Experimental Analysis of BRDF Models", EGSR 200
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
@@ -223,6 +224,47 @@ def _residual_fn(model: Model, data: _Data, c: int, metric: str):
     return residuals
 
 
+def _openblas_handles() -> list[tuple[Callable, Callable]]:
+    """(get, set) thread-count functions of every OpenBLAS loaded in this process (Linux)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.rsplit("/", 1)[-1]})
+    except OSError:
+        return []
+    handles = []
+    for path in paths:
+        lib = ctypes.CDLL(path)
+        for suffix in ("64_", ""):
+            for prefix in ("scipy_openblas", "openblas"):
+                get, put = f"{prefix}_get_num_threads{suffix}", f"{prefix}_set_num_threads{suffix}"
+                if hasattr(lib, get) and hasattr(lib, put):
+                    handles.append((getattr(lib, get), getattr(lib, put)))
+    return handles
+
+
+@contextmanager
+def single_threaded():
+    """Run numba kernels and OpenBLAS on one thread (restored afterwards).
+
+    The optimizer makes thousands of small calls (a few thousand rows, matrix-vector
+    products with 7 columns) for which thread start-up and synchronisation cost more than
+    the arithmetic, by 3-10x on a busy 2-core machine.
+    """
+    previous = set_threads(1)
+    blas = _openblas_handles()
+    counts = [get() for get, _ in blas]
+    for _, put in blas:
+        put(1)
+    try:
+        yield
+    finally:
+        for (_, put), n in zip(blas, counts):
+            put(n)
+        set_threads(previous)
+
+
 def _solve(fun, x0: NDArray, bounds, loss: str, max_nfev: int):
     try:
         return least_squares(fun, x0, bounds=bounds, x_scale="jac", loss=loss, ftol=1e-10, xtol=1e-10, tr_solver="lsmr",
@@ -243,7 +285,7 @@ def _std(res, model: Model) -> list[float]:
     return std.tolist()
 
 
-def encode_fit(table: Table, model: str = "ggx", metric: str = "log", max_cells: int = 4000,
+def encode_fit(table: Table, model: str = "ggx", metric: str = "log", max_cells: int = 6000,
                loss: str = "linear", seed: int = 0) -> FitTable:
     """Fit ``model`` to ``table`` (see module docstring) and return the encoded parameters.
 
@@ -262,16 +304,13 @@ def encode_fit(table: Table, model: str = "ggx", metric: str = "log", max_cells:
     data = _fit_data(table, max_cells, seed)
     fun = _residual_fn(spec, data, c, metric)
     bounds = spec.bounds(c)
-    previous = set_threads(1)  # small repeated batches: threads only add synchronisation
-    try:
+    with single_threaded():
         # Stage 1: a short run from every start; stage 2: the best one run to convergence.
         runs = [_solve(fun, x0, bounds, loss, 15 * x0.size) for x0 in _starts(spec, data, c)]
         runs = [r for r in runs if np.isfinite(r.cost)]
         best = min(runs, key=lambda r: r.cost) if runs else None
         if best is not None and best.status == 0:  # stopped by max_nfev: continue it
             best = _solve(fun, best.x, bounds, loss, 80 * best.x.size)
-    finally:
-        set_threads(previous)
     if best is None:
         raise FitError(f"no start of the {model} fit converged")
     params = {"model": model, "metric": metric, "loss": loss, "cost": float(best.cost),

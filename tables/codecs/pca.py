@@ -61,12 +61,14 @@ class PCABasis:
     cosines : ndarray, shape (N·C,)
         c = cosθi cosθo per entry (0 below the horizon).
     singular_values : ndarray, shape (k,)
+    n_train : int
+        Number of training materials (sets the prior variance σ_k²/(n - 1) of coefficient k).
     """
 
     def __init__(self, param: Parameterization, channels: int, mean: NDArray, components: NDArray,
-                 reference: NDArray, singular_values: NDArray, eps: float = EPS) -> None:
-        self.param, self.channels, self.eps = param, int(channels), float(eps)
-        self.mean = np.asarray(mean, dtype=np.float64)
+                 reference: NDArray, singular_values: NDArray, eps: float = EPS, n_train: int = 2) -> None:
+        self.param, self.channels, self.eps, self.n_train = param, int(channels), float(eps), int(n_train)
+        self.mean = np.asarray(mean, dtype=np.float32).astype(np.float64)  # as stored
         self.components = np.asarray(components, dtype=np.float32)
         self.reference = np.asarray(reference, dtype=np.float32)
         self.singular_values = np.asarray(singular_values, dtype=np.float64)
@@ -127,15 +129,26 @@ class PCABasis:
             order += [int(i) for i in lev if i not in set(order)][: n - len(order)]
         return np.asarray(order[:n], dtype=np.int64)
 
-    def fit_cells(self, cells: NDArray, values: NDArray, k: int | None = None, eta: float = 1e-2) -> NDArray:
-        """Coefficients from measured values ``(n, C)`` at node indices ``cells`` (n,) (Nielsen Eq. 6)."""
+    def prior_variance(self, k: int | None = None) -> NDArray[np.float64]:
+        """Variance of each coefficient over the training set, σ_k² / (n_train - 1): (k,)."""
+        k = self.n_components if k is None else k
+        return self.singular_values[:k] ** 2 / max(self.n_train - 1, 1)
+
+    def fit_cells(self, cells: NDArray, values: NDArray, k: int | None = None, eta: float = 0.1) -> NDArray:
+        """Coefficients from measured values ``(n, C)`` at node indices ``cells`` (n,) (Nielsen Eq. 6).
+
+        The Tikhonov term is scaled per component, η Σ a_k² / λ_k with λ_k the training
+        variance of coefficient k (:meth:`prior_variance`): the MAP estimate for mapped
+        measurement noise of variance η and a Gaussian prior learnt from the training set,
+        so η is in nats² whatever the scale of the basis.
+        """
         k = self.n_components if k is None else k
         cells = np.asarray(cells, dtype=np.int64)
         index = (cells[:, None] * self.channels + np.arange(self.channels)).reshape(-1)
         up = self.up[index]
         q = self.components[:k, index[up]].astype(np.float64).T  # (m, k)
         y = self._forward(np.asarray(values, dtype=np.float64).reshape(-1)[up], index[up]) - self.mean[index[up]]
-        lhs = q.T @ q + eta * np.eye(k)
+        lhs = q.T @ q + eta * np.diag(1.0 / np.maximum(self.prior_variance(k), 1e-300))
         return np.linalg.solve(lhs, q.T @ y)
 
     def directions(self, cells: NDArray) -> tuple[NDArray, NDArray]:
@@ -146,7 +159,7 @@ class PCABasis:
     # ------------------------------------------------------------------ storage
     def to_hdf5(self, group: h5py.Group) -> None:
         write_param(group, self.param)
-        group.attrs.update({"channels": self.channels, "eps": self.eps})
+        group.attrs.update({"channels": self.channels, "eps": self.eps, "n_train": self.n_train})
         write_array(group, "mean", self.mean.astype(np.float32))
         write_array(group, "components", self.components)
         write_array(group, "reference", self.reference)
@@ -156,7 +169,7 @@ class PCABasis:
     def from_hdf5(cls, group: h5py.Group) -> "PCABasis":
         return cls(read_param(group), int(group.attrs["channels"]), read_array(group, "mean"),
                    read_array(group, "components"), read_array(group, "reference"),
-                   read_array(group, "singular_values"), float(group.attrs["eps"]))
+                   read_array(group, "singular_values"), float(group.attrs["eps"]), int(group.attrs["n_train"]))
 
     @property
     def nbytes(self) -> int:
@@ -217,7 +230,7 @@ def build_basis(brdfs: Sequence[BRDF], param: Parameterization, n_components: in
     order = np.argsort(evals)[::-1][:n_components]
     sv = np.sqrt(np.maximum(evals[order], 0.0))
     comps = (evecs[:, order].T @ centred) / np.maximum(sv, 1e-300)[:, None]
-    return PCABasis(param, stub.channels, mean, comps.astype(np.float32), reference, sv, eps)
+    return PCABasis(param, stub.channels, mean, comps.astype(np.float32), reference, sv, eps, len(brdfs))
 
 
 class PCATable(EncodedTable):
@@ -254,7 +267,7 @@ def _values_on(table: BRDF, basis: PCABasis) -> NDArray[np.float64]:
 
 
 def encode_pca(table: BRDF, basis: PCABasis, k: int | None = None, cells: NDArray | None = None,
-               eta: float = 1e-2) -> PCATable:
+               eta: float = 0.1) -> PCATable:
     """Encode a material on ``basis``: full projection, or a fit to the nodes ``cells`` only.
 
     Parameters
@@ -281,5 +294,5 @@ def encode_pca(table: BRDF, basis: PCABasis, k: int | None = None, cells: NDArra
         coef = basis.fit_cells(cells, values.reshape(-1, basis.channels)[cells], k, eta)
     params = {"k": k, "measured_cells": None if cells is None else int(cells.size), "eta": float(eta)}
     enc = PCATable(basis.param, basis.channels, getattr(table, "method", "linear"), params)
-    enc._coef, enc.basis = coef, basis
+    enc._coef, enc.basis = coef.astype(np.float32).astype(np.float64), basis  # as stored
     return enc

@@ -1,0 +1,73 @@
+"""Low-rank codec: the Eckart-Young RMS log bound holds; factor-by-factor eval is the log-trilinear table."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from _codec_cases import CASES, case_table
+from tables.codecs import CodecError, encode, load
+from tables.codecs.base import above_horizon
+from tables.interpolate import interpolate
+from tables.metrics import sample_pairs
+
+
+def _log_errors(table, enc):
+    keep = table.mask & above_horizon(table.param)
+    e = enc._eps
+    f = np.asarray(table.values)[keep]
+    g = np.asarray(enc.decode().values)[keep]
+    return np.log(g + e) - np.log(f + e)
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("rank", [1, 4, 12])
+def test_lowrank_meets_its_rms_log_bound(case, rank):
+    table = case_table(case)
+    enc = encode(table, "lowrank", rank=rank)
+    err = _log_errors(table, enc)
+    assert np.sqrt(np.mean(err ** 2)) <= enc.log_bound()
+    assert enc.rank == rank
+
+
+def test_lowrank_rank_from_tolerance_and_size():
+    table = case_table("mix")
+    enc = encode(table, "lowrank", tol=0.05)
+    assert enc.log_bound() <= 0.05 + 1e-6
+    smaller = encode(table, "lowrank", rank=max(enc.rank - 1, 1))
+    assert smaller.log_bound() > 0.05 or enc.rank == 1
+    n0, n1, n2 = table.param.shape
+    assert enc.nbytes <= enc.rank * (n0 * n1 + n2 * 3) * 4  # float32 factors (filters may shrink them)
+
+
+def test_lowrank_eval_is_factor_by_factor_trilinear_in_log_space():
+    table = case_table("ggx")
+    enc = encode(table, "lowrank", rank=6)
+    wi, wo = sample_pairs(3000, seed=2)
+    got = enc.eval(wi, wo)
+    log_table = np.log(np.asarray(enc.decode().values) + enc._eps)
+    # decode() zeroes below-horizon cells; rebuild the log table from the factors everywhere
+    r = enc.rank
+    full = np.einsum("ak,bkc->abc", enc._g.reshape(-1, r).astype(float), enc._h.reshape(-1, r, 3).astype(float))
+    log_table = full.reshape(table.param.shape + (3,))
+    expected = np.exp(interpolate(table.param.axes, log_table, table.param.coords(wi, wo))) - enc._eps
+    assert np.allclose(got, np.maximum(expected, 0.0), rtol=1e-9, atol=1e-12)
+
+
+def test_lowrank_hdf5_round_trip(tmp_path):
+    enc = encode(case_table("mix"), "lowrank", rank=3)
+    with h5py.File(tmp_path / "l.h5", "w") as f:
+        enc.to_hdf5(f.create_group("l"))
+    with h5py.File(tmp_path / "l.h5", "r") as f:
+        back = load(f["l"])
+    assert np.array_equal(back.decode().values, enc.decode().values)
+    assert back.log_bound() == enc.log_bound()
+
+
+def test_lowrank_rejects_bad_parameters():
+    table = case_table("ggx")
+    with pytest.raises(CodecError, match="split"):
+        encode(table, "lowrank", split=3)
+    with pytest.raises(CodecError, match="rank"):
+        encode(table, "lowrank", rank=0)
