@@ -159,7 +159,8 @@ class Parameterization:
 
     def coords(self, wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
         """Grid coordinates of direction pairs: ``(M, 3), (M, 3) -> (M, D)``."""
-        phys = self._physical(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
+        # + 0.0 turns -0.0 into +0.0, so that atan2 gives φ = 0 (not π) on the z axis
+        phys = self._physical(np.asarray(wi, dtype=np.float64) + 0.0, np.asarray(wo, dtype=np.float64) + 0.0)
         out = np.empty((np.shape(phys[0])[0], self.ndim), dtype=np.float64)
         for d, (axis, x) in enumerate(zip(self.axes, phys)):
             out[:, d] = axis.to_grid(x)

@@ -1,0 +1,110 @@
+"""Benchmark of the table query library and of the HDF5 store filters (prints figures).
+
+Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
+
+1. Mqueries/s for N (default 1e6) random in-range grid-coordinate queries on a 90x90x180x3
+   (halfdiff3, the MERL layout) and a 45x90x45x90x3 (spherical4) table: ours (numba kernel,
+   nearest and linear) against ``scipy.interpolate.RegularGridInterpolator`` on the same
+   nodes and points, and the ratio.  Ours runs on one thread (``--threads``) unless asked.
+   Also the full ``Table.eval`` pipeline from directions (half/diff mapping included).
+2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
+   GGX gold BRDF (smooth data, as measured tables are), and the compression ratio.
+
+Wall-clock timings on a shared machine vary; ratios within one run are the robust figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import h5py
+import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+import tables
+from sim.brdf import Distribution, Microfacet
+from sim.fresnel import Fresnel
+from tables.interpolate import interpolate_flat, pack_axes, set_threads
+
+
+def best_of(fn, repeat: int = 3) -> float:
+    """Smallest wall time of ``repeat`` calls (seconds)."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def random_queries(param, n: int, rng) -> np.ndarray:
+    """(n, D) grid coordinates uniform within the node range of each axis."""
+    return np.ascontiguousarray(np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], n) for a in param.axes]))
+
+
+def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
+    values = rng.random(param.shape + (3,))
+    flat = np.ascontiguousarray(values.reshape(-1, 3))
+    grid = pack_axes(param.axes)
+    q = random_queries(param, n, rng)
+    out = np.empty((n, 3))
+    print(f"\n{label}: table {'x'.join(map(str, values.shape))} ({values.nbytes / 2**20:.0f} MiB), {n:.0e} queries")
+    prev = set_threads(threads)
+    ours = {}
+    for method in ("nearest", "linear"):
+        interpolate_flat(grid, flat, None, q[:1000], method)  # compile / warm up
+        ours[method] = n / best_of(lambda: interpolate_flat(grid, flat, None, q, method, out)) / 1e6
+    set_threads(prev)
+    rgi = {}
+    for method in ("nearest", "linear"):
+        interp = RegularGridInterpolator([a.nodes for a in param.axes], values, method=method)
+        rgi[method] = n / best_of(lambda: interp(q), repeat=1) / 1e6
+        ref = interp(q[:20000])
+        mine = interpolate_flat(grid, flat, None, q[:20000], method)
+        if method == "linear":
+            assert np.max(np.abs(ref - mine)) < 1e-12, "kernel disagrees with RegularGridInterpolator"
+    for method in ("nearest", "linear"):
+        print(f"  {method:8s} ours {ours[method]:7.2f} Mq/s ({threads} thread)   "
+              f"scipy RGI {rgi[method]:6.3f} Mq/s   ratio {ours[method] / rgi[method]:6.1f}x")
+    table = tables.Table(param, values)
+    wi, wo = param.directions(q[: n // 4])
+    ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
+    table.eval(wi[:100], wo[:100])
+    t = best_of(lambda: table.eval(wi, wo), repeat=2)
+    print(f"  Table.eval from directions (linear, half/diff mapping included, all threads): "
+          f"{wi.shape[0] / t / 1e6:.2f} Mq/s")
+
+
+def bench_filters(rng) -> None:
+    gold = Microfacet(Distribution("ggx", 0.3, 0.3), Fresnel.metal("Au"))
+    table = tables.Table.from_brdf(gold, tables.halfdiff3())
+    raw = table.values.nbytes
+    print(f"\nstore: {'x'.join(map(str, table.values.shape))} GGX gold table, {raw / 2**20:.1f} MiB raw float64")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in sorted(tables.FILTERS):
+            path = os.path.join(tmp, f"{name}.h5")
+            t_write = best_of(lambda: tables.save(path, table, filter=name), repeat=2)
+            with h5py.File(path, "r") as f:
+                stored = f["tables/table/values"].id.get_storage_size()
+                t_read = best_of(lambda: f["tables/table/values"][...], repeat=2)
+            print(f"  {name:6s} write {raw / t_write / 1e6:7.1f} MB/s   read {raw / t_read / 1e6:7.1f} MB/s   "
+                  f"ratio {raw / stored:5.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--queries", type=int, default=1_000_000)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    rng = np.random.default_rng(12345)
+    bench_queries("halfdiff3 (MERL layout)", tables.halfdiff3(90, 90, 180), args.queries, args.threads, rng)
+    bench_queries("spherical4", tables.spherical4(45, 90, 45, 90), args.queries, args.threads, rng)
+    bench_filters(rng)
+
+
+if __name__ == "__main__":
+    main()
