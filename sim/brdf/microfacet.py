@@ -237,9 +237,14 @@ class Microfacet(BRDF):
 
     Notes
     -----
-    Energy: with F <= 1 and Smith masking the albedo is <= 1 (single scattering only).  The
-    V-groove masking of Cook-Torrance does not bound the albedo by 1 for rough Blinn lobes
-    at grazing incidence, so ``conserves_energy`` is False there.
+    Energy: with F <= 1 and the exact Smith masking of GGX or Beckmann the albedo is <= 1
+    (single scattering only), and ``conserves_energy`` is True.  It is False for
+
+    * V-groove masking (Cook-Torrance): no bound is proven;
+    * the Blinn distribution with Smith masking: its Λ is Walter's (2007, Sec. 5.2)
+      Beckmann approximation with α = sqrt(2/(e+2)), not the exact Λ of the Blinn D, and
+      the albedo exceeds 1 at grazing incidence (measured at θi = 89.9999°: 1.77 for e = 0,
+      1.38 for e = 1, 1.0074 for e = 100, height-correlated; ``tests/sim/test_extremes.py``).
 
     References
     ----------
@@ -256,7 +261,7 @@ class Microfacet(BRDF):
         self.channels = _check_channels(self.fresnel, scale_arr)
         self._fresnel_constants = self.fresnel.kernel_constants(self.channels)
         self._scale = broadcast_channels(scale_arr, self.channels)
-        self.conserves_energy = distribution.mask != MASK_VGROOVE
+        self.conserves_energy = distribution.mask != MASK_VGROOVE and distribution.kind != BLINN
 
     def __repr__(self) -> str:
         d = self.distribution

@@ -157,28 +157,28 @@ ENERGY_INCIDENCES = np.array([
 ])
 CONSERVING = [(i, m) for i, m in MODELS if m.conserves_energy and not m.is_delta]
 
-#: Models flagged ``conserves_energy`` that exceed 1 + 1e-3 (measured max albedo over
-#: ENERGY_INCIDENCES, all at θi = 89.9999°).  The Blinn distribution's Smith masking is the
-#: Beckmann Λ with α = sqrt(2/(e+2)) (Walter 2007 Sec. 5.2), an approximation that is not
-#: consistent with the Blinn D for small exponents at grazing incidence; confirmed with an
-#: independent scipy dblquad over wo (e = 1, correlated: 1.1028 at 80°, 1.3144 at 88°).
-#: Reported to the microfacet owner; strict xfail so a fix shows up as XPASS.
-KNOWN_EXCESS = {
-    "blinn-smith-separable-0": 1.344506, "blinn-smith-separable-0-aniso": 1.344506,
-    "blinn-smith-correlated-0": 1.772412, "blinn-smith-correlated-0-aniso": 1.772412,
-    "blinn-smith-separable-1": 1.252005, "blinn-smith-separable-1-aniso": 1.189559,
-    "blinn-smith-correlated-1": 1.381973, "blinn-smith-correlated-1-aniso": 1.232720,
-    "blinn-smith-correlated-100": 1.007426, "blinn-smith-correlated-100-aniso": 1.004940,
+#: The Blinn distribution with Smith masking (Beckmann Λ with α = sqrt(2/(e+2)), Walter 2007
+#: Sec. 5.2) is *not* flagged conserving: its max albedo over ENERGY_INCIDENCES, all at
+#: θi = 89.9999°, measured here (an independent scipy dblquad over wo confirms the excess:
+#: e = 1, correlated: 1.1028 at 80°, 1.3144 at 88°).
+BLINN_SMITH_EXCESS = {
+    ("smith-separable", 0.0): 1.344506, ("smith-correlated", 0.0): 1.772412,
+    ("smith-separable", 1.0): 1.252005, ("smith-correlated", 1.0): 1.381973,
+    ("smith-correlated", 100.0): 1.007426,
 }
 
 
 def _energy_params():
     for i, m in CONSERVING:
-        marks = ()
-        if i in KNOWN_EXCESS:
-            marks = pytest.mark.xfail(strict=True, reason=f"flagged conserving but max albedo {KNOWN_EXCESS[i]} "
-                                      "(approximate Smith Λ of the Blinn distribution)")
-        yield pytest.param(m, id=i, marks=marks)
+        yield pytest.param(m, id=i)
+
+
+@pytest.mark.parametrize("masking, exponent", sorted(BLINN_SMITH_EXCESS))
+def test_blinn_smith_is_flagged_and_its_excess_measured(masking, exponent):
+    model = Microfacet(Distribution("blinn", exponent, exponent, masking))
+    assert not model.conserves_energy
+    rho = albedo(model, ENERGY_INCIDENCES, rtol=1e-5)
+    assert rho.max() == pytest.approx(BLINN_SMITH_EXCESS[(masking, exponent)], rel=1e-4)
 
 
 @pytest.mark.parametrize("model", list(_energy_params()))
