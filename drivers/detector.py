@@ -57,7 +57,7 @@ class Reading:
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
-    return tuple(parse_float(tok, what) for tok in text.split(",")) if text else ()
+    return tuple([parse_float(tok, what) for tok in text.split(",")]) if text else ()
 
 
 def parse_reading(data: tuple[str, ...]) -> Reading:
@@ -158,7 +158,15 @@ class Detector(Device):
         A lost reply is resolved with ``COUN?``: resent only if the count did not move.
         """
         before = self._count if self._count is not None else self.count()
-        reply = self.request("INIT", idempotent=False, verify=lambda: self.count() > before)
+        resets = self.resets_recovered
+
+        def applied() -> bool:
+            count = self.count()
+            if self.resets_recovered != resets:  # the count restarted: start over
+                raise DeviceResetError(("WR",), "detector reset while triggering")
+            return count > before
+
+        reply = self.request("INIT", idempotent=False, verify=applied)
         self._count = before + 1 if reply is None else parse_int(self._first(reply), "count")
         return self._count
 

@@ -211,7 +211,6 @@ class Device:
         reply), so the caller retries without waiting out the deadline.
         """
         transport = self.transport
-        transport.flush_input()
         transport.write(encode_request(req))
         deadline = time.monotonic() + self.timeout
         while True:

@@ -14,8 +14,7 @@ Every decoder maps *any* byte string to a frame or raises :class:`ProtocolError`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 from drivers.errors import ChecksumError, ProtocolError
 
@@ -34,11 +33,13 @@ REASONS = frozenset(
 #: Warning flags (``docs/protocol.md``, "Warning flags").
 FLAGS = frozenset({"FS", "FD", "WL", "WH", "WR", "FO"})
 
-_HEX = "0123456789ABCDEF"
+_REQUEST_START = REQUEST_START.encode("ascii")
+_REPLY_START = REPLY_START.encode("ascii")
+#: Every two-digit upper-case hex string, as bytes.
+_HEX_PAIRS = frozenset(b"%02X" % i for i in range(256))
 
 
-@dataclass(frozen=True, slots=True)
-class Request:
+class Request(NamedTuple):
     """One host-to-device command line.
 
     Parameters
@@ -65,8 +66,7 @@ class Request:
     checksum: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class Reply:
+class Reply(NamedTuple):
     """One device-to-host reply line.
 
     Parameters
@@ -120,16 +120,20 @@ def lrc(body: bytes) -> int:
     return -sum(body) & 0xFF
 
 
-def _check_token(token: str, what: str) -> None:
-    if not token or not token.isascii() or not token.isprintable() or " " in token:
-        raise ProtocolError(f"{what} {token!r} must be a non-empty printable ASCII token without spaces")
+def _check_tokens(tokens: Sequence[str], what: str) -> None:
+    """Every token is a non-empty run of printable ASCII without spaces (one pass)."""
+    text = " ".join(tokens)
+    if text.isascii() and text.isprintable() and "" not in tokens and text.count(" ") == len(tokens) - 1:
+        return
+    bad = next(t for t in tokens if not t or not t.isascii() or not t.isprintable() or " " in t)
+    raise ProtocolError(f"{what} {bad!r} must be a non-empty printable ASCII token without spaces")
 
 
-def _frame(start: str, tokens: Sequence[str], checksum: bool) -> bytes:
+def _frame(start: bytes, tokens: Sequence[str], checksum: bool) -> bytes:
     body = " ".join(tokens).encode("ascii")
-    if not checksum and len(body) >= 3 and _looks_checksummed(body):
+    if not checksum and _looks_checksummed(body):
         raise ProtocolError(f"line {body!r} would read as carrying a checksum; send it with one")
-    line = start.encode("ascii") + body
+    line = start + body
     if checksum:
         line += b":%02X" % lrc(body)
     line += b"\r\n"
@@ -139,7 +143,7 @@ def _frame(start: str, tokens: Sequence[str], checksum: bool) -> bytes:
 
 
 def _bounded(value: int, low: int, high: int, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+    if type(value) is not int or not low <= value <= high:  # bool and int subclasses refused
         raise ProtocolError(f"{what} {value!r} must be an integer in [{low}, {high}]")
     return value
 
@@ -156,12 +160,14 @@ def encode_request(req: Request) -> bytes:
     _bounded(req.address, 0, 99, "address")
     _bounded(req.axis, 0, 9, "axis")
     _bounded(req.msg_id, 0, 99, "message id")
-    if req.command == "" and req.args:
-        raise ProtocolError("a status poll (empty command) takes no arguments")
-    for token in (req.command, *req.args) if req.command else ():
-        _check_token(token, "token")
-    tokens = (str(req.address), str(req.axis), str(req.msg_id), *((req.command, *req.args) if req.command else ()))
-    return _frame(REQUEST_START, tokens, req.checksum)
+    head = (str(req.address), str(req.axis), str(req.msg_id))
+    if req.command == "":
+        if req.args:
+            raise ProtocolError("a status poll (empty command) takes no arguments")
+        return _frame(_REQUEST_START, head, req.checksum)
+    words = (req.command, *req.args)
+    _check_tokens(words, "token")
+    return _frame(_REQUEST_START, head + words, req.checksum)
 
 
 def encode_reply(rep: Reply) -> bytes:
@@ -180,8 +186,8 @@ def encode_reply(rep: Reply) -> bytes:
         raise ProtocolError(f"unknown warning flags {sorted(unknown)}; known: {sorted(FLAGS)}")
     if not rep.ok and (not rep.data or rep.data[0] not in REASONS):
         raise ProtocolError(f"a rejection needs a reason code first, one of {sorted(REASONS)}")
-    for token in rep.data:
-        _check_token(token, "data token")
+    if rep.data:
+        _check_tokens(rep.data, "data token")
     tokens = (
         "%02d" % rep.address,
         str(rep.axis),
@@ -191,29 +197,29 @@ def encode_reply(rep: Reply) -> bytes:
         ",".join(rep.flags) if rep.flags else NO_FLAGS,
         *rep.data,
     )
-    return _frame(REPLY_START, tokens, rep.checksum)
+    return _frame(_REPLY_START, tokens, rep.checksum)
 
 
 def _looks_checksummed(body: bytes) -> bool:
-    tail = body[-3:]
-    return tail[:1] == b":" and all(c in b"0123456789ABCDEF" for c in tail[1:])
+    return body[-3:-2] == b":" and body[-2:] in _HEX_PAIRS
 
 
-def _split_line(line: bytes, start: str) -> tuple[list[str], bool]:
+def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
     """Validate the frame shell and return its tokens and whether it had a checksum."""
-    if not isinstance(line, (bytes, bytearray, memoryview)):
-        raise ProtocolError(f"a frame is bytes, not {type(line).__name__}")
-    line = bytes(line)
+    if not isinstance(line, bytes):
+        if not isinstance(line, (bytearray, memoryview)):
+            raise ProtocolError(f"a frame is bytes, not {type(line).__name__}")
+        line = bytes(line)
     if len(line) > MAX_LINE:
         raise ProtocolError(f"line of {len(line)} bytes exceeds the {MAX_LINE}-byte bound")
     if line.endswith(b"\n"):
         line = line[:-1]
     if line.endswith(b"\r"):
         line = line[:-1]
-    if line[:1] != start.encode("ascii"):
+    if line[:1] != start:
         raise ProtocolError(f"frame must start with {start!r}: {line[:20]!r}")
     body = line[1:]
-    checksum = len(body) >= 3 and _looks_checksummed(body)
+    checksum = _looks_checksummed(body)
     if checksum:
         body, given = body[:-3], int(body[-2:], 16)
         if lrc(body) != given:
@@ -227,10 +233,14 @@ def _split_line(line: bytes, start: str) -> tuple[list[str], bool]:
     return text.split(), checksum
 
 
+#: Valid 1-2 digit decimal tokens -> value (so "7" and "07" both read 7).
+_SMALL_INTS = {**{str(i): i for i in range(100)}, **{"%02d" % i: i for i in range(10)}}
+
+
 def _small_int(token: str, low: int, high: int, what: str) -> int:
-    if not (token.isdigit() and token.isascii() and len(token) <= 2):
+    value = _SMALL_INTS.get(token)
+    if value is None:
         raise ProtocolError(f"{what} {token!r} must be 1-2 decimal digits")
-    value = int(token)
     if not low <= value <= high:
         raise ProtocolError(f"{what} {value} outside [{low}, {high}]")
     return value
@@ -245,7 +255,7 @@ def decode_request(line: bytes) -> Request:
         Anything that is not a request of ``docs/protocol.md``; :class:`ChecksumError` for
         a checksum mismatch.
     """
-    tokens, checksum = _split_line(line, REQUEST_START)
+    tokens, checksum = _split_line(line, _REQUEST_START)
     if len(tokens) < 3:
         raise ProtocolError(f"a request needs address, axis and message id, got {tokens}")
     return Request(
@@ -285,7 +295,7 @@ def decode_reply(line: bytes) -> Reply:
         Anything that is not a reply of ``docs/protocol.md``; :class:`ChecksumError` for a
         checksum mismatch.
     """
-    tokens, checksum = _split_line(line, REPLY_START)
+    tokens, checksum = _split_line(line, _REPLY_START)
     if len(tokens) < 6:
         raise ProtocolError(f"a reply needs address, axis, id, OK/RJ, BUSY/IDLE and flags, got {tokens}")
     ok = _choice(tokens[3], "OK", "RJ")
@@ -314,14 +324,13 @@ def parse_int(token: str, what: str = "value") -> int:
 
 def parse_float(token: str, what: str = "value") -> float:
     """Parse a finite decimal float data token, else :class:`ProtocolError`."""
-    if not token.isascii() or len(token) > 32 or token.strip() != token or "_" in token:
-        raise ProtocolError(f"{what} {token!r} is not a decimal number")
     try:
         value = float(token)
-    except ValueError:
+    except (ValueError, TypeError):
         raise ProtocolError(f"{what} {token!r} is not a decimal number") from None
-    if value != value or value in (float("inf"), float("-inf")):
-        raise ProtocolError(f"{what} {token!r} is not finite")
+    # float() also takes "1_0", " 1", "inf", "nan" and non-ASCII digits: refuse those
+    if value - value != 0.0 or "_" in token or not token.isascii() or token.strip() != token:
+        raise ProtocolError(f"{what} {token!r} is not a finite decimal number")
     return value
 
 

@@ -23,6 +23,8 @@ from drivers.protocol import MAX_LINE
 
 #: Longest single blocking wait inside pyserial when the port has no file descriptor.
 POLL_S = 0.01
+#: Longest a write may wait for the port to accept bytes.
+WRITE_TIMEOUT_S = 2.0
 
 
 class Transport:
@@ -141,12 +143,31 @@ class Transport:
         """
         for attempt in (0, 1):
             try:
-                self._require_open().write(data)
+                if self._fd is not None:
+                    self._write_fd(data)
+                else:
+                    self._require_open().write(data)
                 return
+            except DriverTimeoutError:
+                raise
             except (serial.SerialException, OSError) as exc:
                 if attempt or isinstance(exc, ConnectionLostError):
                     raise ConnectionLostError(f"write to {self.url} failed: {exc}") from exc
                 self.reconnect()
+
+    def _write_fd(self, data: bytes) -> None:
+        """Write straight to the descriptor (pyserial adds a select per write)."""
+        fd = self._fd
+        assert fd is not None
+        view = memoryview(data)
+        deadline = time.monotonic() + WRITE_TIMEOUT_S
+        while view:
+            try:
+                view = view[os.write(fd, view) :]
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise DriverTimeoutError(f"{self.url} accepts no output (flow stopped?)") from None
+                select.select([], [fd], [], POLL_S)
 
     def _require_open(self) -> serial.SerialBase:
         if self._port is None:

@@ -47,6 +47,7 @@ class VirtualClock:
         self.scale = float(scale)
         #: Called after the instrument is reset (its reset restores detector defaults too).
         self.reset_hooks: list[Callable[[], None]] = []
+        self._motion_pending = False
         self._wall0 = time.monotonic()
         self._virtual0 = float(instrument.now)
 
@@ -55,13 +56,18 @@ class VirtualClock:
         for hook in self.reset_hooks:
             hook()
 
+    def motion_started(self) -> None:
+        """A move or homing run was started (at scale 0 the next :meth:`now` completes it)."""
+        self._motion_pending = True
+
     def now(self) -> float:
         """Bring the instrument up to the current virtual time and return that time."""
         inst = self.instrument
         if self.scale == 0.0:
-            if inst.is_busy():
+            if self._motion_pending:
                 inst.wait()
-            return float(inst.now)
+                self._motion_pending = False
+            return inst.now
         target = self._virtual0 + self.scale * (time.monotonic() - self._wall0)
         lag = target - inst.now
         if lag > 0:

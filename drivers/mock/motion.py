@@ -9,7 +9,7 @@ instrument reports where the stage stopped.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 from drivers.mock import simapi
 from drivers.mock.firmware import Firmware, Reject, expect_args, integer
@@ -49,24 +49,48 @@ class MotionFirmware(Firmware):
             "SYSTEM": self.system,
         }
         self._targets: dict[str, int] = {}
+        self._version = 0
+        self._cache: dict[str, tuple[tuple[float, int], Any]] = {}
 
     # -- state -----------------------------------------------------------------------------
     def _axes_of(self, axis: int) -> tuple[str, ...]:
         return AXES if axis == 0 else (AXES[axis - 1],)
 
+    def _memo(self, name: str, compute: Callable[[], Any]) -> Any:
+        """``compute()`` cached while neither the clock nor the motion state changed.
+
+        Encoder positions, busy and homed states are pure functions of the stage state
+        (changed only by this firmware's commands, which call :meth:`_moved`) and of the
+        instrument time, so a repeated query between commands costs no recomputation.
+        """
+        key = (self.instrument.now, self._version)
+        hit = self._cache.get(name)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        value = compute()
+        self._cache[name] = (key, value)
+        return value
+
+    def _moved(self, targets: dict[str, int]) -> None:
+        """A command changed the stage state: drop cached state, tell the clock."""
+        self._version += 1
+        self._targets = targets
+        self.clock.motion_started()
+
     def busy(self, axis: int) -> bool:
-        return simapi.busy(self.instrument)
+        return self._memo("busy", lambda: simapi.busy(self.instrument))
 
     def flags(self, axis: int) -> tuple[str, ...]:
         current = self.latched | simapi.fault_flags(self.instrument)
-        if not simapi.homed(self.instrument, self._axes_of(axis)):
+        homed = self._memo("homed", lambda: self.instrument.homed)
+        if not all(homed[a] for a in self._axes_of(axis)):
             current.add("WH")
         return tuple(sorted(current))
 
     def reset_device(self) -> None:
         simapi.reset_motion(self.instrument)
         self.clock.after_reset()
-        self._targets = {}
+        self._moved({})
         self.latched = {"WR"}
 
     # -- handlers --------------------------------------------------------------------------
@@ -77,7 +101,7 @@ class MotionFirmware(Firmware):
         axes = self._axes_of(req.axis)
         with simapi.mapped_errors():
             self.instrument.home(list(axes))
-        self._targets = {}
+        self._moved({})
         return ()
 
     def move(self, req: Request) -> tuple[str, ...]:
@@ -96,8 +120,8 @@ class MotionFirmware(Firmware):
         return ()
 
     def _start(self, wanted: dict[str, int]) -> None:
-        here = simapi.positions(self.instrument)
-        targets = {a: s / STEPS_PER_RAD for a, s in wanted.items() if s != steps(here[a])}
+        here = self._steps()
+        targets = {a: s / STEPS_PER_RAD for a, s in wanted.items() if s != here[a]}
         if not targets:
             return
         fault = "stall" if self.faults.fires("stall") else "limit" if self.faults.fires("limit") else None
@@ -105,13 +129,17 @@ class MotionFirmware(Firmware):
             if fault:
                 simapi.arm_fault(self.instrument, fault, targets, FAULT_FRACTION)
             self.instrument.move_to(targets)  # a refused move leaves the fault armed
-        self._targets = dict(wanted)
+        self._moved(dict(wanted))
 
     def stop(self, req: Request) -> tuple[str, ...]:
         expect_args(req, 0)
         self.instrument.stop()
-        self._targets = {}
+        self._moved({})
         return ()
+
+    def _steps(self) -> dict[str, int]:
+        """Encoder positions in steps (cached between state changes)."""
+        return self._memo("steps", lambda: {a: steps(p) for a, p in simapi.positions(self.instrument).items()})
 
     def get(self, req: Request) -> tuple[str, ...]:
         (setting,) = expect_args(req, 1)
@@ -127,7 +155,7 @@ class MotionFirmware(Firmware):
     def _setting(self, setting: str) -> dict[str, Any] | None:
         inst = self.instrument
         if setting == "pos":
-            return {a: steps(p) for a, p in simapi.positions(inst).items()}
+            return self._steps()
         if setting in ("limit.min", "limit.max", "maxspeed", "accel"):
             field = {"limit.min": "soft_min", "limit.max": "soft_max", "maxspeed": "max_speed", "accel": "acceleration"}
             return {a: steps(getattr(simapi.stage(inst, a), field[setting])) for a in AXES}

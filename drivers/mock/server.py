@@ -238,7 +238,10 @@ class MockServer:
             return
         now = time.monotonic()
         for line in ep.feed(data):
-            self._schedule(now + len(line) * self.byte_time, ep, "line", line)
+            if self.byte_time:
+                self._schedule(now + len(line) * self.byte_time, ep, "line", line)
+            else:
+                self._handle_line(ep, line, now)
 
     def _drop(self, ep: Endpoint) -> None:
         """A TCP peer went away (a pty master never reads EOF: we hold the slave)."""

@@ -9,7 +9,7 @@ instrument does it.  Instrument errors become protocol reason codes in
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator
 
 from sim.errors import SimError
 from sim.instrument import errors as sim_errors
@@ -59,12 +59,6 @@ def stage(inst: Any, axis: str) -> Any:
 def busy(inst: Any) -> bool:
     """Whether any axis is moving or settling."""
     return inst.is_busy()
-
-
-def homed(inst: Any, axes: Sequence[str]) -> bool:
-    """Whether every one of ``axes`` has its reference position."""
-    state = inst.homed
-    return all(state[a] for a in axes)
 
 
 def fault_flags(inst: Any) -> set[str]:

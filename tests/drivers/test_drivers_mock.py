@@ -47,14 +47,14 @@ def test_detector_is_busy_during_integration():
         server.ports["motion"]
     ) as motion, Detector(server.ports["detector"]) as detector:
         motion.home(timeout=10.0)
-        detector.set_integration_time(4.0)  # 0.2 s of wall time
+        detector.set_integration_time(20.0)  # 1 s of wall time
         start = time.monotonic()
         detector.trigger()
         assert detector.request("").busy
         with pytest.raises(BusyError):
             detector.call("FETC?")
         reading = detector.fetch()
-        assert 0.15 < time.monotonic() - start < 1.5 and reading.count == 1
+        assert 0.5 < time.monotonic() - start < 3.0 and reading.count == 1
 
 
 def test_baud_rate_paces_replies():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import socket
 import threading
@@ -9,7 +10,6 @@ import time
 import tty
 
 import pytest
-import serial
 
 from drivers.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from drivers.mock import EchoPort
@@ -73,14 +73,20 @@ def test_stale_input_is_flushed_on_open():
                 t.read_line(0.05)
 
 
+def unplug_once(t: Transport) -> None:
+    """Make the transport's next write fail as a yanked USB adapter does."""
+
+    def fail(data):
+        del t._write_fd
+        raise OSError(errno.EIO, "Input/output error")
+
+    t._write_fd = fail
+
+
 def test_reconnect_after_the_port_fails():
     with EchoPort() as echo, Transport(echo.path) as t:
         port = t._port
-
-        def unplugged(data):
-            raise serial.SerialException("device reports readiness to read but returned no data")
-
-        port.write = unplugged  # the port dies under the transport
+        unplug_once(t)  # the port dies under the transport
         t.write(b"again\n")
         assert t._port is not port
         assert t.read_line(0.5) == b"again\n"
