@@ -6,12 +6,17 @@ average is computed adaptively, in vectorized passes over all readings, by a seq
 rules; a reading stops at the first level that agrees with the previous one to
 ``rtol * max|Q| + atol`` (maximum over channels):
 
-* level 0: the centre point, Q0 = f(wi, wo);
-* level 1: a degree-3 "cross" rule, Q1 = mean over a ring of the beam cone (detector at the
-  centre) + mean over a ring of the aperture (beam at the centre) - Q0, each ring 4 points
-  at the solid-angle midpoint u = 1/2 (exact to O(δ⁴) for smooth lobes; the additive
-  construction is the first-order cut-HDMR/ANOVA rule, Rabitz & Aliş, J. Math. Chem. 25,
-  1999, Eq. 10);
+* level 1: two degree-3 rules of the additive ("cut-HDMR", Rabitz & Aliş, J. Math. Chem.
+  25, 1999, Eq. 10) form Q = f(wi, wo) + Σ_cones [R_cone - f(wi, wo)], where R_cone is a cap
+  rule in one cone with the other direction at its axis: R = mean of 4 points on the ring
+  u = 1/2 (ψ = 0°, 90°, ...), and R' = 2 mean(ring u = 1/4, ψ = 45°, 135°, ...) - f(centre).
+  Both integrate polynomials of degree 3 in the cone's tangent coordinates to O(δ⁴) (the
+  ring radius makes the quadratic moment exact: ⟨u⟩ = 1/2 over the cap); they differ in
+  their degree-4 errors, so |Q - Q'| estimates the error of Q (an embedded pair, in the
+  spirit of Gauss-Kronrod).  Where the lobe is wide compared with the cones the reading
+  stops here: 17 evaluations (9 with a collimated beam), the centre one included;
+* level "uniform" (off the specular cone only): beam cap rule (2 x 6) x aperture cap rule
+  (3 x 10), compared with Q;
 * levels 2-4: a product of a beam-cap rule and a *graded* aperture rule in polar
   coordinates about the aperture point q closest to the mirror direction of each beam
   ray, with geometric radial panels (ratio 4, down to 1e-6 of the cap) of Gauss-Legendre
@@ -19,7 +24,7 @@ rules; a reading stops at the first level that agrees with the previous one to
   hp-Finite Element Methods*, 1998, Sec. 4.5) -- here the specular peak of a sharp lobe.
 
 Where the reflected beam cone overlaps the aperture, a lobe may be sharper than the cones
-while looking flat at the level-0/1 points, so those readings always go on to level 2 or
+while looking flat at the level-1 points, so those readings always go on to level 2 or
 beyond.  Lobes that are sharp away from the specular direction are resolved only as far
 as the rules reach; a reading that does not converge by level 4 is marked unresolved.
 
@@ -47,6 +52,10 @@ from sim.numerics import JIT, njit, prange
 PANEL_EDGES = np.concatenate([[0.0], 4.0 ** -np.arange(10, -1, -1.0)])
 #: (beam radial nodes, beam azimuths, aperture Gauss nodes per panel, aperture azimuths).
 LEVELS = {2: (2, 6, 3, 8), 3: (2, 8, 5, 12), 4: (3, 8, 8, 16)}
+#: (radial nodes, azimuths) of the uniform product level tried first off the specular cone.
+UNIFORM_BEAM, UNIFORM_APERTURE = (2, 6), (3, 10)
+#: Readings per vectorized pass of the refinement levels (bounds the memory).
+CHUNK = 256
 
 
 @njit(inline="always", **JIT)
@@ -158,19 +167,21 @@ def _evaluate(sample, wi: NDArray, wo: NDArray) -> NDArray:
 
 
 def _cross_rule(sample, wi: NDArray, wo: NDArray, beam: float, aperture: float) -> tuple[NDArray, NDArray, int]:
-    """Level-0 and level-1 estimates ``(N, C)`` and the points per reading."""
-    u = np.full(4, 0.5)
-    psi = 0.5 * math.pi * np.arange(4)
+    """The two level-1 estimates ``(N, C)`` (see the module docstring) and the points used."""
+    rings = ((np.full(4, 0.5), 0.5 * math.pi * np.arange(4)), (np.full(4, 0.25), 0.5 * math.pi * (np.arange(4) + 0.5)))
     pairs_i, pairs_o = [wi[:, None]], [wo[:, None]]
     for half, centre, other, lst_c, lst_o in ((beam, wi, wo, pairs_i, pairs_o), (aperture, wo, wi, pairs_o, pairs_i)):
         if half > 0.0:
-            lst_c.append(cap_points(centre, half, u, psi))
-            lst_o.append(np.broadcast_to(other[:, None], (other.shape[0], 4, 3)))
+            for u, psi in rings:
+                lst_c.append(cap_points(centre, half, u, psi))
+                lst_o.append(np.broadcast_to(other[:, None], (other.shape[0], 4, 3)))
     f = _evaluate(sample, np.concatenate(pairs_i, axis=1), np.concatenate(pairs_o, axis=1))
-    q0 = f[:, 0]
-    rings = [f[:, 1 + 4 * j : 5 + 4 * j].mean(axis=1) for j in range((f.shape[1] - 1) // 4)]
-    q1 = sum(rings) - (len(rings) - 1) * q0
-    return q0, q1, f.shape[1]
+    f0 = f[:, 0]
+    q1, q1b = f0.copy(), f0.copy()
+    for j in range((f.shape[1] - 1) // 8):
+        q1 += f[:, 1 + 8 * j : 5 + 8 * j].mean(axis=1) - f0
+        q1b += 2.0 * (f[:, 5 + 8 * j : 9 + 8 * j].mean(axis=1) - f0)
+    return q1, q1b, f.shape[1]
 
 
 def _graded_rule(sample, wi: NDArray, wo: NDArray, beam: float, aperture: float, level: int) -> tuple[NDArray, int]:
@@ -190,9 +201,25 @@ def _graded_rule(sample, wi: NDArray, wo: NDArray, beam: float, aperture: float,
     dirs = np.empty((n * kb, npts, 3))
     w = np.empty((n * kb, npts))
     _graded_points(flat_rays, centers, float(aperture), nodes, weights, n_psi, PANEL_EDGES, dirs, w)
-    f = _evaluate(sample, np.broadcast_to(flat_rays[:, None], dirs.shape), dirs)
-    inner = np.einsum("mpc,mp->mc", f, w).reshape(n, kb, -1)
-    return np.einsum("nkc,k->nc", inner, wb), kb * npts
+    f = _evaluate(sample, np.ascontiguousarray(np.broadcast_to(flat_rays[:, None], dirs.shape)), dirs)
+    inner = (f * w[..., None]).sum(axis=1).reshape(n, kb, -1)
+    return (inner * wb[None, :, None]).sum(axis=1), kb * npts
+
+
+def _uniform_rule(sample, wi: NDArray, wo: NDArray, beam: float, aperture: float) -> tuple[NDArray, int]:
+    """Product of cap rules: beam (2 x 6) x aperture (3 x 10), estimate ``(N, C)`` and points."""
+    if beam > 0.0:
+        u, psi, wb = cap_rule(*UNIFORM_BEAM)
+        rays = cap_points(wi, beam, u, psi)
+    else:
+        rays, wb = wi[:, None], np.ones(1)
+    u, psi, wd = cap_rule(*UNIFORM_APERTURE)
+    dirs = cap_points(wo, aperture, u, psi)
+    shape = (wi.shape[0], rays.shape[1], dirs.shape[1], 3)
+    f = _evaluate(sample, np.ascontiguousarray(np.broadcast_to(rays[:, :, None], shape)),
+                  np.ascontiguousarray(np.broadcast_to(dirs[:, None], shape)))
+    inner = (f * wd[None, None, :, None]).sum(axis=2)
+    return (inner * wb[None, :, None]).sum(axis=1), shape[1] * shape[2]
 
 
 def _agree(a: NDArray, b: NDArray, rtol: float, atol: float) -> NDArray[np.bool_]:
@@ -233,19 +260,29 @@ def cone_average(
     n = wi.shape[0]
     if beam == 0.0 and aperture == 0.0:
         return _evaluate(sample, wi, wo), np.ones(n, dtype=np.int64), np.zeros(n, dtype=bool)
-    q0, best, k1 = _cross_rule(sample, wi, wo, beam, aperture)
+    best, other, k1 = _cross_rule(sample, wi, wo, beam, aperture)
     points = np.full(n, k1, dtype=np.int64)
-    todo = ~_agree(best, q0, rtol, atol) | mirror_overlaps(wi, wo, beam, aperture)
+    overlap = mirror_overlaps(wi, wo, beam, aperture)
+    todo = ~_agree(best, other, rtol, atol) | overlap
+    uniform = todo & ~overlap
+    _refine(lambda a, b: _uniform_rule(sample, a, b, beam, aperture), wi, wo, uniform, best, points, todo, rtol, atol)
     for level in (2, 3, 4):
-        idx = np.flatnonzero(todo)
-        if idx.size == 0:
-            break
-        q, k = _graded_rule(sample, wi[idx], wo[idx], beam, aperture, level)
+        _refine(lambda a, b: _graded_rule(sample, a, b, beam, aperture, level), wi, wo, todo.copy(), best, points,
+                todo, rtol, atol)
+    return best, points, todo
+
+
+def _refine(rule, wi, wo, which, best, points, todo, rtol, atol) -> None:
+    """Apply ``rule`` to the readings in ``which`` in chunks; update the estimates in place
+    and clear ``todo`` where the new estimate agrees with the previous one."""
+    idx_all = np.flatnonzero(which)
+    for start in range(0, idx_all.size, CHUNK):
+        idx = idx_all[start : start + CHUNK]
+        q, k = rule(wi[idx], wo[idx])
         done = _agree(q, best[idx], rtol, atol)
         best[idx] = q
         points[idx] += k
         todo[idx[done]] = False
-    return best, points, todo
 
 
 def cap_intersection(r1: float, r2: float, d: NDArray) -> NDArray[np.float64]:

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.instrument.config import InstrumentConfig
 from sim.instrument.errors import UnreachablePoseError, angle_text
-from sim.numerics import JIT, njit
+from sim.numerics import JIT, njit, prange
 
 #: Reason names by code (code 0 = reachable).
 BLIND_REASONS = (
@@ -58,39 +58,70 @@ def pose_directions(pose: NDArray) -> tuple[NDArray, NDArray]:
     return wi, wo
 
 
+@njit(inline="always", **JIT)
+def _unit(theta, phi):
+    st = math.sin(theta)
+    return st * math.cos(phi), st * math.sin(phi), math.cos(theta)
+
+
+@njit(parallel=True, **JIT)
+def _blind_rows(poses, limits, strict, out):
+    """Reason codes of poses (M, 4); ``limits`` = (grazing, min separation, front arm radius,
+    reach, shadow code)."""
+    half_pi, two_pi = 0.5 * math.pi, 2.0 * math.pi
+    for m in prange(poses.shape[0]):
+        ti, pi, to, po = poses[m, 0], poses[m, 1], poses[m, 2], poses[m, 3]
+        ok = (0.0 <= ti <= half_pi) and (0.0 <= to <= half_pi) and (0.0 <= pi <= two_pi) and (0.0 <= po <= two_pi)
+        if strict and not ok:
+            out[m] = 1
+            continue
+        if abs(ti) > limits[0]:
+            out[m] = 2
+            continue
+        if abs(to) > limits[0]:
+            out[m] = 3
+            continue
+        ix, iy, iz = _unit(ti, pi)
+        ox, oy, oz = _unit(to, po)
+        cx, cy, cz = iy * oz - iz * oy, iz * ox - ix * oz, ix * oy - iy * ox
+        gamma = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ix * ox + iy * oy + iz * oz)
+        if gamma < limits[1]:
+            out[m] = 4
+        elif gamma < half_pi and limits[2] * math.sin(gamma) < limits[3]:
+            out[m] = int(limits[4])
+        else:
+            out[m] = 0
+
+
+@njit(parallel=True, **JIT)
+def _sample_rows(poses, rotation, wi, wo):
+    """Sample-frame unit vectors (rows of Rᵀ w) of poses (M, 4)."""
+    for m in prange(poses.shape[0]):
+        ix, iy, iz = _unit(poses[m, 0], poses[m, 1])
+        ox, oy, oz = _unit(poses[m, 2], poses[m, 3])
+        for j in range(3):
+            wi[m, j] = ix * rotation[0, j] + iy * rotation[1, j] + iz * rotation[2, j]
+            wo[m, j] = ox * rotation[0, j] + oy * rotation[1, j] + oz * rotation[2, j]
+
+
 def blind_code(pose: ArrayLike, config: InstrumentConfig | None = None, strict: bool = True) -> NDArray[np.int8]:
     """Reason code per pose, ``(..., 4) -> (...)``; 0 where the pose is reachable.
 
     ``strict=False`` skips the range test (for actual stage positions, which may stray a
-    repeatability error past θ = 0 or φ = 0).
+    repeatability error past θ = 0 or φ = 0).  Non-finite angles are out of range.
     """
     cfg = config if config is not None else InstrumentConfig()
     g = cfg.geometry
     p = as_poses(pose)
-    t_i, p_i, t_o, p_o = np.moveaxis(p, -1, 0)
-    code = np.zeros(p.shape[:-1], dtype=np.int8)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.all(np.isfinite(p), axis=-1)
-        for t in (t_i, t_o):
-            bad |= (t < 0.0) | (t > 0.5 * math.pi)
-        for f in (p_i, p_o):
-            bad |= (f < 0.0) | (f > 2.0 * math.pi)
-        bad &= strict
-    safe = np.where(bad[..., None], 0.0, p)
-    wi, wo = pose_directions(safe)
-    gamma = separation(wi, wo)
     if g.detector_radius <= g.source_radius:
-        front_r, reach, shadow_code = g.detector_radius, g.detector_head_radius + cfg.source.beam_radius, 5
+        front, reach, shadow = g.detector_radius, g.detector_head_radius + cfg.source.beam_radius, 5
     else:
-        front_r, reach, shadow_code = g.source_radius, g.source_head_radius + cfg.detector.fov_radius, 6
-    shadow = (front_r * np.sin(gamma) < reach) & (gamma < 0.5 * math.pi)
-    tests = [
-        (shadow, shadow_code), (gamma < g.min_separation, 4),
-        (np.abs(safe[..., 2]) > g.grazing_limit, 3), (np.abs(safe[..., 0]) > g.grazing_limit, 2), (bad, 1),
-    ]
-    for mask, value in tests:  # later assignments win: the list runs from lowest priority up
-        code = np.where(mask, np.int8(value), code)
-    return code
+        front, reach, shadow = g.source_radius, g.source_head_radius + cfg.detector.fov_radius, 6
+    limits = np.array([g.grazing_limit, g.min_separation, front, reach, shadow], dtype=np.float64)
+    flat = np.ascontiguousarray(p.reshape(-1, 4))
+    out = np.empty(flat.shape[0], dtype=np.int8)
+    _blind_rows(flat, limits, bool(strict), out)
+    return out.reshape(p.shape[:-1])
 
 
 def blind_reason(pose: ArrayLike, config: InstrumentConfig | None = None) -> NDArray[np.str_]:
@@ -144,8 +175,9 @@ def tilt_matrix(tilt: float, azimuth: float) -> NDArray[np.float64]:
 
 def sample_directions(pose: NDArray, rotation: NDArray) -> tuple[NDArray, NDArray]:
     """Sample-frame (wi, wo) ``(N, 3)`` of instrument poses ``(N, 4)``, contiguous."""
-    wi, wo = pose_directions(pose)
-    return np.ascontiguousarray(wi @ rotation), np.ascontiguousarray(wo @ rotation)
+    wi, wo = np.empty((pose.shape[0], 3)), np.empty((pose.shape[0], 3))
+    _sample_rows(np.ascontiguousarray(pose), np.ascontiguousarray(rotation), wi, wo)
+    return wi, wo
 
 
 @njit(inline="always", **JIT)

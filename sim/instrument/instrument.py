@@ -63,6 +63,7 @@ class VirtualInstrument:
         self._integration = self.config.detector.integration_time
         self._fixed_range = -1
         self._ranges = np.zeros(self.channels, dtype=np.int64)
+        self._full_scales = np.array([self.config.detector.full_scale(r) for r in range(self.config.detector.n_ranges)])
         self._serial = 0
         self._monitor_serial = 0
         self._phase = 2.0 * math.pi * uniform(self.seed, STREAM_SETUP, 100)
@@ -298,7 +299,7 @@ class VirtualInstrument:
         p[ro.P_WANDER_PERIOD], p[ro.P_WANDER_PHASE] = src.wander_period, self._phase
         p[ro.P_OMEGA], p[ro.P_BEAM_R], p[ro.P_FOV_R] = det.solid_angle, src.beam_radius, det.fov_radius
         p[ro.P_DARK], p[ro.P_SHOT], p[ro.P_READ] = det.dark_current, float(det.shot_noise), det.read_noise
-        p[ro.P_ADC_BITS] = float(det.adc_bits or 0)
+        p[ro.P_ADC_STEP] = 2.0 / 2.0 ** det.adc_bits if det.adc_bits else 0.0
         p[ro.P_FS_MAX], p[ro.P_N_RANGES] = det.full_scale_max, float(det.n_ranges)
         p[ro.P_INTEGRATION], p[ro.P_READOUT] = self._integration, det.readout_time
         p[ro.P_RANGE_TIME], p[ro.P_HEADROOM] = det.range_change_time, det.autorange_headroom
@@ -329,7 +330,7 @@ class VirtualInstrument:
         bits, stamp = np.empty(n, dtype=np.int64), np.empty(n)
         f = self._figures
         ro.readout_kernel(np.ascontiguousarray(fbar), wi, wo, cos_nom, blind, delay, flags, f["flux"],
-                          f["responsivity"], f["responsivity_true"], f["monitor"], p, self._ranges, self.seed,
+                          f["responsivity"], f["responsivity_true"], f["monitor"], p, self._full_scales, self._ranges, self.seed,
                           self._serial, out["signal"], out["raw_value"], out["value"], out["uncertainty"],
                           out["monitor"], ranges, bits, stamp)
         self._serial += n

@@ -16,7 +16,8 @@ For each reading and channel c (all SI units):
 * f_r estimate = (I - I_dark) / (R_nominal Φ cosθo_nominal Ω) with the encoder pose, so
   that responsivity error, tilt, drift and overfill show up as they would on a real
   machine; the monitor photodiode (before the shutter) reads I_m = g E s(t) with its own
-  shot noise and the monitor-corrected value is f_r · g E / I_m.
+  shot noise (normal approximation: its currents are > 1e-6 A) and the monitor-corrected
+  value is f_r · g E / I_m.
 
 The standard uncertainty reported is the noise model's σ evaluated at the *measured*
 current: sqrt(q (I_meas + I_dark)/T + σ_r² + Δ²/12) over the conversion factor, combined in
@@ -34,7 +35,7 @@ import math
 import numpy as np
 
 from sim.instrument.geometry import overfill_fraction
-from sim.instrument.rng import STREAM_DETECTOR, STREAM_MONITOR, normal, poisson
+from sim.instrument.rng import STREAM_DETECTOR, normal_pair, poisson
 from sim.numerics import JIT, njit
 
 #: Elementary charge (C), CODATA 2018 exact value.
@@ -47,7 +48,7 @@ FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_BLIND: "blind", FLAG_UNSTABLE: "
 
 # Indices into the packed parameter vector of :func:`readout_kernel`.
 (P_TIME, P_T_ON, P_LAMP, P_SHUTTER, P_WARM_AMP, P_WARM_TAU, P_DRIFT, P_WANDER_AMP, P_WANDER_PERIOD,
- P_WANDER_PHASE, P_OMEGA, P_BEAM_R, P_FOV_R, P_DARK, P_SHOT, P_READ, P_ADC_BITS, P_FS_MAX, P_N_RANGES,
+ P_WANDER_PHASE, P_OMEGA, P_BEAM_R, P_FOV_R, P_DARK, P_SHOT, P_READ, P_ADC_STEP, P_FS_MAX, P_N_RANGES,
  P_INTEGRATION, P_READOUT, P_RANGE_TIME, P_HEADROOM, P_FIXED_RANGE, P_CORRECT) = range(25)
 N_PARAMS = 25
 
@@ -62,27 +63,33 @@ def source_factor(t, p):
 
 
 @njit(inline="always", **JIT)
-def _auto_range(current, p):
-    """Most sensitive range index whose headroom-scaled full scale exceeds ``current``."""
-    n = int(p[P_N_RANGES])
-    if current <= 0.0:
-        return n - 1
-    r = int(math.floor(math.log10(p[P_HEADROOM] * p[P_FS_MAX] / current)))
-    return min(max(r, 0), n - 1)
+def _auto_range(current, p, full_scales):
+    """Most sensitive range index whose headroom-scaled full scale reaches ``current``."""
+    r = full_scales.shape[0] - 1
+    while r > 0 and p[P_HEADROOM] * full_scales[r] < current:
+        r -= 1
+    return r
 
 
 @njit(inline="always", **JIT)
-def _convert(current, full_scale, p, seed, counter):
-    """Noisy, quantized, clipped current; returns (measured, saturated)."""
+def _convert(current, full_scale, p, z, seed, counter):
+    """Noisy, quantized, clipped current; returns (measured, saturated).
+
+    Above 64 expected electrons the shot and amplifier noise are one normal draw ``z`` with
+    the summed variance (exact for the normal approximation); below, an exact Poisson draw
+    plus ``z`` times the amplifier noise.
+    """
     t_int = p[P_INTEGRATION]
-    measured = current
-    if p[P_SHOT] > 0.0:
-        measured = poisson(current * t_int / ELEMENTARY_CHARGE, seed, STREAM_DETECTOR, counter) * ELEMENTARY_CHARGE / t_int
-    if p[P_READ] > 0.0:
-        measured += p[P_READ] * full_scale * normal(seed, STREAM_DETECTOR, counter + 1)
-    bits = p[P_ADC_BITS]
-    if bits > 0.0:
-        step = 2.0 * full_scale / 2.0 ** bits
+    read = p[P_READ] * full_scale
+    electrons = current * t_int / ELEMENTARY_CHARGE
+    if p[P_SHOT] > 0.0 and electrons < 64.0:
+        shot = poisson(electrons, seed, STREAM_DETECTOR, counter) * ELEMENTARY_CHARGE / t_int
+        measured = shot + read * z
+    else:
+        shot_var = ELEMENTARY_CHARGE * current / t_int if p[P_SHOT] > 0.0 else 0.0
+        measured = current + math.sqrt(shot_var + read * read) * z
+    if p[P_ADC_STEP] > 0.0:
+        step = p[P_ADC_STEP] * full_scale
         measured = step * math.floor(measured / step + 0.5)
     saturated = measured > full_scale or measured < -full_scale
     return min(max(measured, -full_scale), full_scale), saturated
@@ -95,68 +102,63 @@ def _sigma(measured, full_scale, p):
     if p[P_SHOT] > 0.0:
         var += ELEMENTARY_CHARGE * (max(measured, 0.0) + p[P_DARK]) / p[P_INTEGRATION]
     var += (p[P_READ] * full_scale) ** 2
-    if p[P_ADC_BITS] > 0.0:
-        step = 2.0 * full_scale / 2.0 ** p[P_ADC_BITS]
-        var += step * step / 12.0
+    step = p[P_ADC_STEP] * full_scale
+    var += step * step / 12.0
     return math.sqrt(var)
 
 
 @njit(**JIT)
 def readout_kernel(fbar, wi, wo, cos_nominal, blind, pre, flags_in, flux, resp_nom, resp_true, monitor_nom,
-                   p, ranges, seed, serial0, signal, raw, value, sigma, monitor, range_out, flags, stamp):
+                   p, full_scales, ranges, seed, serial0, signal, raw, value, sigma, monitor, range_out, flags, stamp):
     """Sequential read-out of N readings (all channels); advances ``p[P_TIME]`` and ``ranges``.
 
     Shapes: fbar (N, C); wi, wo (N, 3) sample frame; cos_nominal, pre, stamp (N,);
     blind (N,) bool; flags_in, flags (N,) int64; flux, resp_nom, resp_true, monitor_nom,
-    ranges (C,); signal, raw, value, sigma, monitor (N, C) float; range_out (N, C) int64.
+    ranges (C,); full_scales (n_ranges,); signal, raw, value, sigma, monitor (N, C) float; range_out (N, C) int64.
     """
     n_ch = fbar.shape[1]
     lit = p[P_LAMP] > 0.0 and p[P_SHUTTER] > 0.0
-    fs_max, t_int = p[P_FS_MAX], p[P_INTEGRATION]
+    t_int = p[P_INTEGRATION]
     for k in range(fbar.shape[0]):
-        flag = flags_in[k]
+        flag = flags_in[k] | (0 if lit else FLAG_DARK) | (FLAG_BLIND if blind[k] else 0)
         t = p[P_TIME] + pre[k]
-        mid = t + 0.5 * t_int  # updated after ranging below
-        lamp, warm = source_factor(mid, p)
-        lamp = lamp if p[P_LAMP] > 0.0 else 0.0
-        if not lit:
-            flag |= 16
-        if p[P_LAMP] > 0.0 and warm > 1e-3:
-            flag |= 4
+        lamp, warm = source_factor(t + 0.5 * t_int, p)
         fill = overfill_fraction(wi[k, 0], wi[k, 1], wi[k, 2], wo[k, 0], wo[k, 1], wo[k, 2], p[P_BEAM_R], p[P_FOV_R])
         geo = fill * max(wo[k, 2], 0.0) * p[P_OMEGA] * (0.0 if (blind[k] or not lit) else 1.0)
-        if blind[k]:
-            flag |= 2
         steps = 0
         for c in range(n_ch):
             expected = resp_true[c] * fbar[k, c] * flux[c] * lamp * geo + p[P_DARK]
-            r = _auto_range(expected, p) if p[P_FIXED_RANGE] < 0.0 else int(p[P_FIXED_RANGE])
+            r = _auto_range(expected, p, full_scales) if p[P_FIXED_RANGE] < 0.0 else int(p[P_FIXED_RANGE])
             steps = max(steps, abs(r - ranges[c]))
             ranges[c] = r
-        t += steps * p[P_RANGE_TIME]
-        stamp[k] = t
-        lamp, warm = source_factor(t + 0.5 * t_int, p)
+        if steps > 0:
+            t += steps * p[P_RANGE_TIME]
+            lamp, warm = source_factor(t + 0.5 * t_int, p)
+        if p[P_LAMP] > 0.0 and warm > 1e-3:
+            flag |= FLAG_UNSTABLE
         lamp = lamp if p[P_LAMP] > 0.0 else 0.0
+        stamp[k] = t
         for c in range(n_ch):
-            fs = fs_max * 10.0 ** (-ranges[c])
-            counter = ((serial0 + k) * n_ch + c) * 4
+            fs = full_scales[ranges[c]]
+            counter = (serial0 + k) * n_ch + c
+            z_det, z_mon = normal_pair(seed, STREAM_DETECTOR, counter)
             current = resp_true[c] * fbar[k, c] * flux[c] * lamp * geo + p[P_DARK]
-            measured, saturated = _convert(current, fs, p, seed, counter)
+            measured, saturated = _convert(current, fs, p, z_det, seed, counter)
             if saturated:
-                flag |= 1
+                flag |= FLAG_SATURATED
             sub = measured - p[P_DARK]
             scale = resp_nom[c] * flux[c] * cos_nominal[k] * p[P_OMEGA]
             signal[k, c] = sub
             raw[k, c] = sub / scale
             u_raw = _sigma(sub, fs, p) / scale
-            mon_true = monitor_nom[c] * lamp
-            mon = mon_true
-            if p[P_SHOT] > 0.0 and mon_true > 0.0:
-                mon = poisson(mon_true * t_int / ELEMENTARY_CHARGE, seed, STREAM_MONITOR, counter) * ELEMENTARY_CHARGE / t_int
+            mon = monitor_nom[c] * lamp
+            rel_mon = 0.0
+            if p[P_SHOT] > 0.0 and mon > 0.0:
+                rel_mon = math.sqrt(ELEMENTARY_CHARGE / (mon * t_int))
+                mon *= 1.0 + rel_mon * z_mon
             monitor[k, c] = mon
             if p[P_CORRECT] > 0.0 and mon > 0.0:
                 ratio = monitor_nom[c] / mon
-                rel_mon = math.sqrt(ELEMENTARY_CHARGE / (mon * t_int)) if p[P_SHOT] > 0.0 else 0.0
                 value[k, c] = raw[k, c] * ratio
                 sigma[k, c] = math.sqrt((u_raw * ratio) ** 2 + (value[k, c] * rel_mon) ** 2)
             else:

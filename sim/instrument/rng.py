@@ -51,6 +51,15 @@ def normal(seed: int, stream: int, counter: int) -> float:
 
 
 @njit(inline="always", **JIT)
+def normal_pair(seed: int, stream: int, counter: int) -> tuple[float, float]:
+    """Two independent standard normals (both Box-Muller outputs) for the key."""
+    u1 = uniform(seed, stream, 2 * counter)
+    u2 = uniform(seed, stream, 2 * counter + 1)
+    r = math.sqrt(-2.0 * math.log(u1))
+    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+
+
+@njit(inline="always", **JIT)
 def poisson(mean: float, seed: int, stream: int, counter: int) -> float:
     """A Poisson count of the given mean.
 

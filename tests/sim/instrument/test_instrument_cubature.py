@@ -100,7 +100,7 @@ def test_finite_aperture_bias_matches_an_independent_quadrature(pose):
 def test_wide_lobes_stop_at_the_probe_and_sharp_ones_refine():
     p = np.array([[30, 0, 40, 180], [30, 0, 30, 180]], dtype=float) * DEG
     wide = ready(Lambertian(0.5), InstrumentConfig.ideal()).measure_batch(p[:1])
-    assert wide.points[0] == 9
+    assert wide.points[0] == 17
     sharp = ready(Microfacet(Distribution("ggx", 1e-3, 1e-3)), InstrumentConfig.ideal()).measure_batch(p[1:])
     assert sharp.points[0] > 1000
     off = ready(Lambertian(0.5), InstrumentConfig.ideal()).measure_batch(p[:1], integrate=False)
