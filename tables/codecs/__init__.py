@@ -3,7 +3,8 @@
 One interface: ``encode(table, codec, **params)`` returns an :class:`EncodedTable`, which
 is a BRDF (``eval(wi, wo)``), reports its exact stored size (``nbytes``), stores itself in
 HDF5 (``to_hdf5(group)``, read back with :func:`load`) and ``decode()``\\ s to a Table.
-:func:`encode` times the encoding into ``encoded.encode_seconds`` (wall seconds).
+:func:`encode` times the encoding, including one pass through the HDF5 filters that
+measures ``nbytes``, into ``encoded.encode_seconds`` (wall seconds).
 
 =============  ==================================================  ===========================
 codec          what is stored                                      claimed error
@@ -54,6 +55,7 @@ def encode(table, codec: str = "lossless", **params) -> EncodedTable:
         raise CodecError(f"unknown codec {codec!r}; allowed {sorted(ENCODERS)}")
     start = time.perf_counter()
     enc = ENCODERS[codec](table, **params)
+    enc.nbytes  # runs the HDF5 filters once, so the time covers producing the stored bytes
     enc.encode_seconds = time.perf_counter() - start
     return enc
 

@@ -113,6 +113,8 @@ class EncodedTable(BRDF):
     """
 
     codec: ClassVar[str] = ""
+    #: A table holds whatever it was given: no codec claims energy conservation.
+    conserves_energy = False
 
     def __init__(self, param: Parameterization, channels: int, method: str = "linear",
                  params: dict[str, Any] | None = None) -> None:

@@ -36,7 +36,6 @@ A. Ngan, F. Durand, W. Matusik, "Experimental Analysis of BRDF Models", EGSR 200
 from __future__ import annotations
 
 import math
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
@@ -51,7 +50,7 @@ from sim.brdf.microfacet import Distribution, Microfacet
 from sim.fresnel import Fresnel
 from tables.codecs.base import EncodedTable, dense_values, node_directions, read_array, table_like, write_array
 from tables.codecs.errors import CodecError, FitError
-from tables.interpolate import set_threads
+from tables.codecs.threads import single_threaded
 from tables.table import Table
 
 EPS = 1e-3
@@ -222,47 +221,6 @@ def _residual_fn(model: Model, data: _Data, c: int, metric: str):
         return (data.cos * (fhat - data.f)).reshape(-1) / norm
 
     return residuals
-
-
-def _openblas_handles() -> list[tuple[Callable, Callable]]:
-    """(get, set) thread-count functions of every OpenBLAS loaded in this process (Linux)."""
-    import ctypes
-
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.rsplit("/", 1)[-1]})
-    except OSError:
-        return []
-    handles = []
-    for path in paths:
-        lib = ctypes.CDLL(path)
-        for suffix in ("64_", ""):
-            for prefix in ("scipy_openblas", "openblas"):
-                get, put = f"{prefix}_get_num_threads{suffix}", f"{prefix}_set_num_threads{suffix}"
-                if hasattr(lib, get) and hasattr(lib, put):
-                    handles.append((getattr(lib, get), getattr(lib, put)))
-    return handles
-
-
-@contextmanager
-def single_threaded():
-    """Run numba kernels and OpenBLAS on one thread (restored afterwards).
-
-    The optimizer makes thousands of small calls (a few thousand rows, matrix-vector
-    products with 7 columns) for which thread start-up and synchronisation cost more than
-    the arithmetic, by 3-10x on a busy 2-core machine.
-    """
-    previous = set_threads(1)
-    blas = _openblas_handles()
-    counts = [get() for get, _ in blas]
-    for _, put in blas:
-        put(1)
-    try:
-        yield
-    finally:
-        for (_, put), n in zip(blas, counts):
-            put(n)
-        set_threads(previous)
 
 
 def _solve(fun, x0: NDArray, bounds, loss: str, max_nfev: int):

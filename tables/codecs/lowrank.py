@@ -37,10 +37,13 @@ from tables.codecs.base import (
     write_mask,
 )
 from tables.codecs.errors import CodecError
+from tables.codecs.threads import single_threaded
 from tables.interpolate import interpolate_flat, pack_axes
 from tables.table import Table
 
 FLOAT32_EPS = 2.0 ** -24
+#: Relative rounding of the discarded energy computed through the Gram matrix (a margin).
+GRAM_ROUNDING = 1e-12
 
 
 class LowRankTable(EncodedTable):
@@ -112,6 +115,25 @@ def _log_matrix(table: Table, split: int, eps: float):
     return log_t.reshape(rows, -1), e, mask, keep
 
 
+def truncated_svd(mat: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
+    """SVD of an (m, n) matrix through the Gram matrix of its smaller side.
+
+    Returns ``u (m, q), s (q,), vt (q, n), ‖mat‖_F²`` with q = min(m, n), singular values in
+    decreasing order.  Squaring costs precision only in components with σ_k/σ_1 < 1e-8,
+    far below any rank kept here, and is several times faster than a full SVD of a tall
+    matrix (an 8100 x 540 table: one 540 x 540 eigenproblem).
+    """
+    tall = mat.shape[0] >= mat.shape[1]
+    a = mat if tall else mat.T
+    lam, v = np.linalg.eigh(a.T @ a)
+    order = np.argsort(lam)[::-1]
+    s = np.sqrt(np.maximum(lam[order], 0.0))
+    v = v[:, order]
+    u = (a @ v) / np.where(s > 0.0, s, 1.0)
+    energy = float(np.sum(a * a))
+    return (u, s, v.T, energy) if tall else (v, s, u.T, energy)
+
+
 def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = None, split: int = 2,
                    eps: float = 1e-4) -> LowRankTable:
     """Factor ``table`` to rank ``rank`` (or the smallest rank whose bound is <= ``tol`` nats).
@@ -134,12 +156,15 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
     if not 0.0 < eps < 1.0:
         raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
     mat, e, mask, keep = _log_matrix(table, split, eps)
-    u, s, vt = np.linalg.svd(mat, full_matrices=False)
+    with single_threaded():
+        u, s, vt, energy = truncated_svd(mat)
     n_keep = int(keep.sum())
-    tail = np.sqrt(np.maximum(np.cumsum((s ** 2)[::-1])[::-1], 0.0) / n_keep)  # tail[k] = bound at rank k
-    tail = np.append(tail, 0.0)
+    # tail[k]: RMS bound at rank k, from the discarded energy plus the Gram route's rounding.
+    discarded = np.maximum(energy - np.concatenate([[0.0], np.cumsum(s ** 2)]), 0.0)
+    tail = np.sqrt((discarded + GRAM_ROUNDING * energy) / n_keep)
     if rank is None:
-        rank = 8 if tol is None else int(np.argmax(tail <= tol))
+        ok = np.nonzero(tail <= tol)[0] if tol is not None else np.array([8])
+        rank = max(int(ok[0]), 1) if ok.size else s.size
     if not 1 <= rank <= s.size:
         raise CodecError(f"rank must lie in [1, {s.size}]; got {rank!r}")
     root = np.sqrt(s[:rank])

@@ -40,6 +40,7 @@ from tables.codecs.base import (
     EncodedTable, node_directions, payload_nbytes, read_array, read_param, table_like, write_array, write_param,
 )
 from tables.codecs.errors import CodecError, CodecFormatError
+from tables.codecs.threads import single_threaded
 from tables.param import Parameterization
 from tables.table import Table
 
@@ -63,11 +64,18 @@ class PCABasis:
     singular_values : ndarray, shape (k,)
     n_train : int
         Number of training materials (sets the prior variance σ_k²/(n - 1) of coefficient k).
+    upper : ndarray, shape (N·C,), float32, optional
+        Largest mapped training value per entry.  Reconstructions are clamped to it: near
+        grazing (c -> 0) the inverse mapping amplifies small errors by ε/c, and without the
+        clamp a material outside the training span (a 1e-3-rough metal) reconstructs with
+        albedos of 40 and more.
     """
 
     def __init__(self, param: Parameterization, channels: int, mean: NDArray, components: NDArray,
-                 reference: NDArray, singular_values: NDArray, eps: float = EPS, n_train: int = 2) -> None:
+                 reference: NDArray, singular_values: NDArray, eps: float = EPS, n_train: int = 2,
+                 upper: NDArray | None = None) -> None:
         self.param, self.channels, self.eps, self.n_train = param, int(channels), float(eps), int(n_train)
+        self.upper = None if upper is None else np.asarray(upper, dtype=np.float32)
         self.mean = np.asarray(mean, dtype=np.float32).astype(np.float64)  # as stored
         self.components = np.asarray(components, dtype=np.float32)
         self.reference = np.asarray(reference, dtype=np.float32)
@@ -112,6 +120,8 @@ class PCABasis:
         """Flattened values ``(N·C,)`` from coefficients ``(k,)``."""
         k = coefficients.shape[0]
         mapped = self.mean + coefficients @ self.components[:k].astype(np.float64)
+        if self.upper is not None:
+            mapped = np.minimum(mapped, self.upper)
         return self.inverse(mapped)
 
     def sample_cells(self, n: int, k: int | None = None) -> NDArray[np.int64]:
@@ -164,12 +174,15 @@ class PCABasis:
         write_array(group, "components", self.components)
         write_array(group, "reference", self.reference)
         write_array(group, "singular_values", self.singular_values)
+        if self.upper is not None:
+            write_array(group, "upper", self.upper)
 
     @classmethod
     def from_hdf5(cls, group: h5py.Group) -> "PCABasis":
         return cls(read_param(group), int(group.attrs["channels"]), read_array(group, "mean"),
                    read_array(group, "components"), read_array(group, "reference"),
-                   read_array(group, "singular_values"), float(group.attrs["eps"]), int(group.attrs["n_train"]))
+                   read_array(group, "singular_values"), float(group.attrs["eps"]), int(group.attrs["n_train"]),
+                   read_array(group, "upper") if "upper" in group else None)
 
     @property
     def nbytes(self) -> int:
@@ -218,9 +231,14 @@ def build_basis(brdfs: Sequence[BRDF], param: Parameterization, n_components: in
         raise CodecError(f"training BRDFs must share one channel count; got {sorted(channels)}")
     if not 1 <= n_components <= len(brdfs):
         raise CodecError(f"n_components must lie in [1, {len(brdfs)}]; got {n_components!r}")
+    with single_threaded():
+        return _build(brdfs, param, n_components, eps, channels.pop())
+
+
+def _build(brdfs, param, n_components, eps, channels) -> PCABasis:
     raw = material_matrix(brdfs, param)
     reference = np.median(raw, axis=0)
-    stub = PCABasis(param, channels.pop(), np.zeros(raw.shape[1]), np.zeros((0, raw.shape[1])), reference,
+    stub = PCABasis(param, channels, np.zeros(raw.shape[1]), np.zeros((0, raw.shape[1])), reference,
                     np.zeros(0), eps)
     mapped = np.where(stub.up, stub.forward(raw), 0.0).astype(np.float32)
     mean = mapped.mean(axis=0, dtype=np.float64)
@@ -230,7 +248,8 @@ def build_basis(brdfs: Sequence[BRDF], param: Parameterization, n_components: in
     order = np.argsort(evals)[::-1][:n_components]
     sv = np.sqrt(np.maximum(evals[order], 0.0))
     comps = (evecs[:, order].T @ centred) / np.maximum(sv, 1e-300)[:, None]
-    return PCABasis(param, stub.channels, mean, comps.astype(np.float32), reference, sv, eps, len(brdfs))
+    return PCABasis(param, stub.channels, mean, comps.astype(np.float32), reference, sv, eps, len(brdfs),
+                    mapped.max(axis=0))
 
 
 class PCATable(EncodedTable):
