@@ -27,3 +27,33 @@ class SceneError(PlanError):
     def __init__(self, problems: list[str]) -> None:
         self.problems = list(problems)
         super().__init__("; ".join(self.problems))
+
+
+class CampaignFileError(UsageError):
+    """A campaign file is malformed; ``problems`` lists every one with its dotted key path.
+
+    Parameters
+    ----------
+    path : str
+        The campaign file.
+    problems : list of str
+        ``"campaign.plan.n_theta_h: must be >= 1; got 0"`` and so on.
+    """
+
+    def __init__(self, path: str, problems: list[str]) -> None:
+        self.path = str(path)
+        self.problems = list(problems)
+        lines = "\n".join(f"  {p}" for p in self.problems)
+        super().__init__(f"{self.path}: {len(self.problems)} problem(s):\n{lines}")
+
+
+class InstrumentError(GonioError):
+    """The instrument could not do what was asked, even after the facade's recovery steps."""
+
+
+class UnreachablePoseError(InstrumentError):
+    """The instrument refused a pose as unreachable (a blind pose the plan did not know of)."""
+
+
+class CampaignError(GonioError):
+    """A campaign cannot run or resume (existing output, changed campaign file, ...)."""

@@ -1,0 +1,327 @@
+"""The campaign runner: execute a plan on the instrument, log every reading, resume after a crash.
+
+:func:`run_campaign` drives the plan generator (:mod:`gonio.messages`): ``Move`` and
+``Measure`` go to a :class:`~gonio.instrument.Gonioreflectometer` (the embedded mock of
+:mod:`gonio.mockrig` unless ``[instrument] ports`` are given), each reading is logged and
+flushed as it arrives (:mod:`gonio.campaign_log`), ``Calibrate`` measures the reference,
+``Blind`` poses are counted by reason and skipped.  With ``resume=True`` the logged
+readings are sent back to the plan for the ``Measure`` of their pose, without
+moving or measuring, until the log is exhausted; then the campaign continues live, so no
+reading is taken twice and none is lost.  Ctrl-C (or ``stop.set()``) pauses after the
+current reading is flushed.  At the end the readings are gridded into a table written to the
+same file, and a :class:`Summary` is returned.
+
+Instrument time is read off the instrument: a reading's ``t_instrument`` is the time since
+the session's first reading started (plus the time of earlier sessions), and the campaign's
+instrument time runs to the end of the last reading's integration.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Iterator, TextIO
+
+import numpy as np
+
+from gonio import messages as msgs
+from gonio.campaign_file import Campaign
+from gonio.campaign_log import CampaignLog
+from gonio.campaign_plan import build_plan, grid_readings, reading_error, table_error
+from gonio.errors import CampaignError, UnreachablePoseError
+from gonio.instrument import Gonioreflectometer, Measurement
+from tables.store import FLAG_BLIND, FLAG_RETRIED
+
+
+@dataclass
+class Summary:
+    """What a campaign did and what it cost."""
+
+    name: str
+    file: str
+    readings: int = 0
+    replayed: int = 0
+    blind: dict[str, int] = field(default_factory=dict)
+    instrument_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    bytes: int = 0
+    table: str = ""
+    valid_cells: int = 0
+    cells: int = 0
+    error: float | None = None
+    reading_error: float | None = None
+    recoveries: dict[str, int] = field(default_factory=dict)
+    paused: bool = False
+
+    def format(self) -> str:
+        """The summary as printed by ``gonio run``."""
+        blind = sum(self.blind.values())
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(self.blind.items())) or "none"
+        lines = [
+            f"campaign        {self.name or '(unnamed)'} -> {self.file}",
+            f"readings        {self.readings} ({self.replayed} replayed from the log)",
+            f"blind skipped   {blind} ({reasons})",
+            f"instrument time {self.instrument_time_s:.1f} s ({self.instrument_time_s / 3600:.2f} h)",
+            f"wall time       {self.wall_time_s:.1f} s",
+            f"file size       {self.bytes:,} bytes",
+        ]
+        if self.recoveries:
+            lines.append("recoveries      " + ", ".join(f"{k} {v}" for k, v in sorted(self.recoveries.items())))
+        if self.paused:
+            lines.append("PAUSED          resume with: gonio run CAMPAIGN.toml --resume")
+        else:
+            lines.append(f"table           /tables/{self.table}: {self.valid_cells} of {self.cells} cells valid")
+            if self.error is not None:
+                lines.append(f"error vs truth  table {100 * self.error:.3f} % at its valid nodes, readings "
+                             f"{100 * self.reading_error:.3f} % at their poses (cosine-weighted relative RMSE)")
+        return "\n".join(lines)
+
+
+class Paused(Exception):
+    """The campaign was paused (Ctrl-C); the log is flushed and resumable."""
+
+
+@contextmanager
+def sigint_pauses(stop: threading.Event) -> Iterator[None]:
+    """While active, SIGINT sets ``stop`` instead of raising (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _order(campaign: Campaign) -> Any:
+    if campaign.spec["plan"]["order"] != "scheduled":
+        return None
+    from gonio.motion import MotionModel
+    from gonio.schedule import Scheduler
+
+    config = None
+    if campaign.uses_mock:
+        from gonio.mockrig import instrument_config
+
+        config = instrument_config(campaign.spec["instrument"].get("mock", {}).get("ideal", False))
+    return Scheduler(MotionModel.from_config(config), budget_s=1.0)
+
+
+def count_measures(campaign: Campaign) -> int | None:
+    """Measurements of a dry run of the plan (None for adaptive plans, which depend on readings)."""
+    if campaign.spec["plan"]["kind"] == "adaptive":
+        return None
+    return sum(isinstance(m, msgs.Measure) for m in build_plan(campaign.spec["plan"]))
+
+
+class Session:
+    """One run of the plan against the instrument and the log (see the module docstring)."""
+
+    def __init__(self, gonio: Gonioreflectometer, log: CampaignLog, campaign: Campaign, reference: Any,
+                 exchange: Any, stop: threading.Event, progress: Any) -> None:
+        self.gonio, self.log, self.campaign = gonio, log, campaign
+        self.reference, self.exchange, self.stop, self.progress = reference, exchange, stop, progress
+        self.blind: dict[str, int] = {}
+        self.n_cal = 0
+        self.factor: Any = 1.0
+        self.t0: float | None = None
+        self.t_last = log.t_base
+        self.live = 0
+        cal = campaign.spec.get("calibration", {})
+        self.cal_repeats = cal.get("repeats", 2)
+        self.cal_reference = cal.get("reference", "spectralon")
+
+    def t_instrument(self, m: Measurement) -> float:
+        if self.t0 is None:
+            self.t0 = m.time
+        return self.log.t_base + (m.time - self.t0)
+
+    def run(self) -> None:
+        plan = build_plan(self.campaign.spec["plan"], _order(self.campaign))
+        reply: Any = None
+        while True:
+            try:
+                msg = plan.send(reply)
+            except StopIteration:
+                return
+            reply = self.handle(msg)
+
+    def handle(self, msg: msgs.Message) -> Any:
+        if isinstance(msg, msgs.Measure):
+            return self.measure(msg)
+        if isinstance(msg, msgs.Calibrate):
+            self.calibrate()
+        elif isinstance(msg, msgs.Blind):
+            self.blind[msg.reason] = self.blind.get(msg.reason, 0) + 1
+        return None  # Move is done with its Measure (skipped when replayed); Checkpoint: flushed already
+
+    def measure(self, msg: msgs.Measure) -> Any:
+        row = self.log.logged_measure(msg.pose)
+        if row is not None:
+            self.progress.update(1)
+            return None if row["flags"] & FLAG_BLIND else row["value"] * self.factor
+        if self.stop.is_set():
+            raise Paused()
+        try:
+            m = self.gonio.measure_at(msg.pose)
+        except UnreachablePoseError:
+            self.blind["refused"] = self.blind.get("refused", 0) + 1
+            nan = np.full(np.shape(self.reference) or (1,), np.nan)
+            m = Measurement(msg.pose, (np.nan,) * 4, nan, nan, -1, ("BLIND",), self.t_last, False)
+        t = self.t_instrument(m) if np.isfinite(m.value).all() else self.t_last
+        self.log.append([m], [t])
+        self.t_last, self.live = t, self.live + 1
+        self._tick()
+        return None if "BLIND" in m.flags else m.value * self.factor
+
+    def calibrate(self) -> None:
+        from gonio.instrument import calibration_factor
+
+        k, self.n_cal = self.n_cal, self.n_cal + 1
+        if self.cal_reference == "none":
+            return
+        rows = self.log.logged_calibration(k)
+        if rows is not None:
+            self.factor = calibration_factor(self.reference, rows["value"], rows["uncertainty"])[0]
+            return
+        from gonio.mockrig import CALIBRATION_POSES
+
+        result = self.gonio.calibrate(self.reference, CALIBRATION_POSES, self.cal_repeats, self.exchange)
+        times = [self.t_instrument(m) for m in result.readings]
+        self.log.append(result.readings, times, calibration=True)
+        self.t_last = times[-1]
+        self.factor = result.factor
+
+    def _tick(self) -> None:
+        self.progress.update(1)
+        total = getattr(self.progress, "total", None)
+        if total and self.live:
+            per = (self.t_last - self.log.t_base) / max(self.live, 1)
+            left = per * (total - self.progress.n)
+            self.progress.set_postfix_str(f"inst {self.t_last:.0f} s, ETA inst {left:.0f} s", refresh=False)
+
+
+class _NoProgress:
+    n = 0
+    total = None
+
+    def update(self, k: int) -> None:
+        self.n += k
+
+    def set_postfix_str(self, *a: Any, **k: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(enabled: bool, total: int | None, stream: TextIO) -> Any:
+    if not enabled:
+        return _NoProgress()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="reading", file=stream, dynamic_ncols=True, mininterval=0.5)
+
+
+@contextmanager
+def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any]]:
+    """The instrument (embedded mock or real ports), the reference's f_r and the sample changer."""
+    inst = campaign.spec["instrument"]
+    options = dict(timeout=inst["timeout_s"], retries=inst["retries"], max_attempts=inst["max_attempts"])
+    ref = campaign.spec.get("calibration", {}).get("reference_fr") or None
+    if not campaign.uses_mock:
+        with Gonioreflectometer.connect(inst["ports"], **options) as gonio:
+            yield gonio, (np.asarray(ref) if ref else np.ones(1)), None
+        return
+    from gonio.mockrig import start_mock
+
+    mock = inst.get("mock", {})
+    with start_mock(campaign.sample, seed=campaign.spec["seed"], time_scale=mock.get("time_scale", 0.0),
+                    ideal=mock.get("ideal", False), faults=mock.get("faults"), baudrate=mock.get("baud") or None) as rig:
+        with Gonioreflectometer.connect(rig.urls, **options) as gonio:
+            yield gonio, (np.asarray(ref) if ref else rig.reference_fr()), rig.exchange
+
+
+def run_campaign(campaign: Campaign, *, resume: bool = False, progress: bool = True, stream: TextIO | None = None,
+                 stop: threading.Event | None = None) -> Summary:
+    """Run (or resume) a checked campaign; returns its :class:`Summary` (``paused`` if stopped)."""
+    stream = stream if stream is not None else sys.stderr
+    stop = stop or threading.Event()
+    wall0 = time.monotonic()
+    spec = campaign.spec
+    summary = Summary(spec["name"], str(campaign.output))
+    with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as (gonio, ref, swap):
+        det = spec.get("detector", {})
+        gonio.prepare(det.get("integration_time_s", 0.05), det.get("gain_range", "auto"))
+        bar = _progress(progress, count_measures(campaign), stream)
+        session = Session(gonio, log, campaign, ref, swap, stop, bar)
+        try:
+            with sigint_pauses(stop):
+                session.run()
+        except Paused:
+            summary.paused = True
+        finally:
+            bar.close()
+        rows = log.readings()
+        summary.blind, summary.recoveries = session.blind, dict(gonio.recoveries)
+        _fill_counts(summary, rows, log, det.get("integration_time_s", 0.05))
+        if not summary.paused:
+            _finish(summary, campaign, log, rows, ref)
+    if not summary.paused and campaign.output.exists():
+        compact(campaign.output)
+    summary.wall_time_s = time.monotonic() - wall0
+    summary.bytes = os.path.getsize(campaign.output) if campaign.output.exists() else 0
+    return summary
+
+
+def compact(path: os.PathLike) -> None:
+    """Rewrite a finished campaign file without the space its per-reading appends left behind.
+
+    Every flushed append rewrites the log's last chunk elsewhere in the file; copying the
+    objects into a fresh file (what :mod:`tables.store` does to recover a crashed file)
+    reclaims it.
+    """
+    from tables.store import _copy_through_swmr
+
+    _copy_through_swmr(os.fspath(path))
+
+
+def _fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: float) -> None:
+    from tables.store import FLAG_CALIBRATION
+
+    meas = rows[(rows["flags"] & FLAG_CALIBRATION) == 0] if len(rows) else rows
+    summary.readings = int(len(meas))
+    summary.replayed = int(len(log.measures))
+    summary.instrument_time_s = float(rows["t_instrument"][-1]) + integration if len(rows) else 0.0
+    retried = int(np.count_nonzero(rows["flags"] & FLAG_RETRIED)) if len(rows) else 0
+    if retried:
+        summary.recoveries["retried readings"] = retried
+
+
+def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any) -> None:
+    if log.store is None or not len(rows):
+        raise CampaignError("the campaign took no readings; nothing to grid")
+    spec = campaign.spec
+    table = grid_readings(rows, spec["plan"], spec["output"], ref, getattr(campaign.sample, "wavelengths_nm", None))
+    table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})
+    log.store.write_table(table, spec["output"]["table"])
+    summary.table, summary.cells = table.name, int(np.size(table.mask))
+    summary.valid_cells = int(np.count_nonzero(table.mask))
+    if campaign.sample is not None:
+        summary.error = table_error(table, campaign.sample)
+        summary.reading_error = reading_error(rows, campaign.sample, ref)
+    exr = spec["output"]["exr"]
+    if exr:
+        from tables.exr import export_preview
+
+        path = exr if os.path.isabs(exr) else os.path.join(campaign.base_dir, exr)
+        export_preview(path, table)
+
+
+__all__ = ["Summary", "Paused", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session"]

@@ -1,0 +1,249 @@
+"""The campaign file (TOML): schema, validation with every problem named, and the plan it asks for.
+
+A campaign file names the instrument connection, the sample, the plan, the detector
+settings, the calibration and the output file::
+
+    seed = 0
+    [instrument]                 # no ports: the embedded mock (gonio.mockrig)
+    ports = { motion = "/dev/ttyUSB0", detector = "/dev/ttyUSB1", lamp = "/dev/ttyUSB2" }
+    [instrument.mock]            # only for the embedded mock
+    time_scale = 0.0             # instrument s per wall s (0 = instant)
+    ideal = false                # noise-free, drift-free instrument
+    faults = { motion = { drop = 0.01 } }
+    [sample]                     # any sample spec (shared/DESIGN.md); required for the mock,
+    model = "microfacet"         # optional with real ports (then the ground truth of the error)
+    [plan]
+    kind = "half_diff"           # | "grid" | "in_plane" | "adaptive" | "scene" (keys: PLAN_KINDS)
+    [detector]
+    integration_time_s = 0.05
+    gain_range = "auto"
+    [calibration]
+    reference = "spectralon"     # | "none"; reference_fr = [...] for real hardware
+    [output]
+    file = "campaign.h5"         # relative to the campaign file's folder
+
+:func:`load_campaign` reads and checks a file and raises
+:class:`~gonio.errors.CampaignFileError` with *every* problem (``campaign.plan.n_phi_d:
+must be >= 1; got 0``); nothing is written before it returns.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import tomllib
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from gonio.errors import CampaignFileError, SceneError
+from gonio.schema import Field, Table, check
+
+DEG = math.pi / 180.0
+ROOT = "campaign"
+
+
+def _gain(value: Any) -> str | None:
+    if value == "auto" or (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 15):
+        return None
+    return "must be \"auto\" or an integer range 0-15"
+
+
+def _nonempty(value: Any) -> str | None:
+    return None if value else "must not be empty"
+
+
+_ANGLES = dict(kind=list, items=float, check=_nonempty)
+COMMON_PLAN = {
+    "kind": Field(str),
+    "batch_size": Field(int, default=64, lo=1, doc="poses per batch (a checkpoint after each)"),
+    "order": Field(str, default="plan", choices=("plan", "scheduled"), doc="measuring order within a batch"),
+}
+#: Keys of each plan kind (besides ``kind``, ``batch_size`` and ``order``).
+PLAN_KINDS: dict[str, dict[str, Any]] = {
+    "half_diff": {
+        "n_theta_h": Field(int, default=8, lo=1, hi=90), "n_theta_d": Field(int, default=8, lo=1, hi=90),
+        "n_phi_d": Field(int, default=8, lo=1, hi=180), "bilateral": Field(bool, default=False),
+    },
+    "grid": {
+        "n_theta": Field(int, default=4, lo=1, hi=90), "n_phi": Field(int, default=8, lo=2, hi=360),
+        "reciprocal": Field(bool, default=False), "isotropic": Field(bool, default=False),
+        "bilateral": Field(bool, default=False),
+    },
+    "in_plane": {
+        "theta_i_deg": Field(**_ANGLES, lo=0.0, hi=90.0), "theta_o_deg": Field(**_ANGLES, lo=-90.0, hi=90.0),
+    },
+    "adaptive": {
+        "theta_i_deg": Field(**_ANGLES, lo=0.0, hi=90.0), "theta_max_deg": Field(float, default=85.0, lo=1.0, hi=90.0),
+        "n_initial": Field(int, default=9, lo=2), "threshold": Field(float, default=0.25, lo=1e-9),
+        "floor": Field(float, default=0.0, lo=0.0), "min_step_deg": Field(float, default=0.25, lo=0.0),
+        "max_rounds": Field(int, default=6, lo=0, hi=20),
+    },
+    "scene": {"scene": Table(open=True, doc="the scene (gonio.scene): camera, lights, objects, tolerance_deg")},
+}
+SCHEMA = {
+    "name": Field(str, default="", doc="a title for the summary"),
+    "seed": Field(int, default=0, lo=0, doc="instrument noise seed (mock)"),
+    "instrument": Table({
+        "ports": Table({"motion": Field(str), "detector": Field(str), "lamp": Field(str)}, required=False),
+        "timeout_s": Field(float, default=0.5, lo=0.01, hi=60.0),
+        "retries": Field(int, default=3, lo=0, hi=20),
+        "max_attempts": Field(int, default=6, lo=1, hi=50),
+        "mock": Table({
+            "time_scale": Field(float, default=0.0, lo=0.0, hi=1e6),
+            "ideal": Field(bool, default=False),
+            "baud": Field(int, default=0, lo=0, doc="0 = memory speed"),
+            "faults": Table(open=True, required=False),
+        }, required=False),
+    }, required=False),
+    "sample": Table(open=True, required=False),
+    "plan": Table(open=True),
+    "detector": Table({
+        "integration_time_s": Field(float, default=0.05, lo=1e-5, hi=100.0),
+        "gain_range": Field((str, int), default="auto", check=_gain),
+    }, required=False),
+    "calibration": Table({
+        "reference": Field(str, default="spectralon", choices=("spectralon", "none")),
+        "repeats": Field(int, default=2, lo=1, hi=100),
+        "reference_fr": Field(list, default=[], items=float, lo=0.0, doc="reference f_r per channel (hardware)"),
+    }, required=False),
+    "output": Table({
+        "file": Field(str, check=_nonempty),
+        "table": Field(str, default="measured", check=_nonempty),
+        "param": Field(str, default="auto", choices=("auto", "halfdiff3", "spherical4", "halfdiff4")),
+        "shape": Field(list, default=[], items=int, lo=1, hi=360),
+        "pose": Field(str, default="commanded", choices=("commanded", "actual")),
+        "exr": Field(str, default="", doc="EXR preview written next to the file ('' = none)"),
+    }),
+}
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A checked campaign.
+
+    Attributes
+    ----------
+    path : pathlib.Path or None
+        The campaign file (None when built from a dict).
+    spec : dict
+        The normalized document (defaults filled in).
+    sample : BRDF or None
+        The sample (for the mock) / ground truth, built from ``[sample]``.
+    """
+
+    path: pathlib.Path | None
+    spec: dict
+    sample: Any
+
+    @property
+    def base_dir(self) -> pathlib.Path:
+        return self.path.parent if self.path is not None else pathlib.Path(".")
+
+    @property
+    def output(self) -> pathlib.Path:
+        """The HDF5 output file."""
+        out = pathlib.Path(self.spec["output"]["file"])
+        return out if out.is_absolute() else self.base_dir / out
+
+    @property
+    def uses_mock(self) -> bool:
+        return not self.spec["instrument"].get("ports")
+
+
+def _plan_problems(plan: Mapping[str, Any], where: str) -> tuple[dict, list[str]]:
+    kind = plan.get("kind")
+    if kind not in PLAN_KINDS:
+        return {}, [f"{where}.kind: must be one of {', '.join(map(repr, PLAN_KINDS))}; got {kind!r}"]
+    parsed, problems = check(plan, {**COMMON_PLAN, **PLAN_KINDS[kind]}, where)
+    if kind == "scene" and "scene" in parsed:
+        from gonio.scene import parse_scene
+
+        try:
+            parse_scene(parsed["scene"], f"{where}.scene")
+        except SceneError as exc:
+            problems += exc.problems
+    if kind == "grid" and parsed.get("bilateral") and parsed.get("n_phi", 0) % 2:
+        problems.append(f"{where}.n_phi: bilateral symmetry needs an even n_phi; got {parsed['n_phi']}")
+    if kind == "half_diff" and parsed.get("bilateral") and parsed.get("n_phi_d", 0) % 2:
+        problems.append(f"{where}.n_phi_d: bilateral symmetry needs an even n_phi_d; got {parsed['n_phi_d']}")
+    return parsed, problems
+
+
+def _fault_problems(faults: Mapping[str, Any], where: str) -> list[str]:
+    from drivers.errors import DriverError
+    from drivers.mock import ADDRESSES, FaultConfig
+
+    problems = []
+    for device, conf in faults.items():
+        if device not in ADDRESSES:
+            problems.append(f"{where}.{device}: unknown device (allowed: {', '.join(ADDRESSES)})")
+        elif not isinstance(conf, Mapping):
+            problems.append(f"{where}.{device}: must be a table of fault probabilities")
+        else:
+            try:
+                FaultConfig.from_dict(dict(conf))
+            except (DriverError, TypeError) as exc:
+                problems.append(f"{where}.{device}: {exc}")
+    return problems
+
+
+def _sample(spec: dict, base_dir: pathlib.Path, problems: list[str]) -> Any:
+    from gonio.samples import sample_from_spec
+    from sim.errors import SpecError
+
+    if "sample" not in spec:
+        if not spec["instrument"].get("ports"):
+            problems.append(f"{ROOT}.sample: table is required for the embedded mock (no instrument.ports)")
+        return None
+    try:
+        return sample_from_spec(spec["sample"], base_dir, f"{ROOT}.sample")
+    except SpecError as exc:
+        problems.append(str(exc))
+        return None
+
+
+def _output_problems(out: Mapping[str, Any], where: str) -> list[str]:
+    sizes = {"halfdiff3": 3, "spherical4": 4, "halfdiff4": 4}
+    shape, param = out.get("shape", []), out.get("param", "auto")
+    if shape and param == "auto":
+        return [f"{where}.shape: needs {where}.param (halfdiff3, spherical4 or halfdiff4)"]
+    if shape and param in sizes and len(shape) != sizes[param]:
+        return [f"{where}.shape: {param} has {sizes[param]} axes; got {len(shape)} sizes"]
+    return []
+
+
+def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = None) -> Campaign:
+    """Validate a campaign document (the parsed TOML); raise with every problem."""
+    where = str(path) if path is not None else "<campaign>"
+    spec, problems = check(doc, SCHEMA, ROOT)
+    spec.setdefault("instrument", check({}, SCHEMA["instrument"].fields, "")[0])
+    if "plan" in spec:
+        spec["plan"], more = _plan_problems(spec["plan"], f"{ROOT}.plan")
+        problems += more
+    faults = spec["instrument"].get("mock", {}).get("faults", {})
+    problems += _fault_problems(faults, f"{ROOT}.instrument.mock.faults")
+    if "output" in spec:
+        problems += _output_problems(spec["output"], f"{ROOT}.output")
+    if spec["instrument"].get("ports") and spec.get("calibration", {}).get("reference") == "spectralon" \
+            and not spec["calibration"]["reference_fr"]:
+        problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")
+    base = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
+    sample = _sample(spec, base, problems)
+    if problems:
+        raise CampaignFileError(where, problems)
+    return Campaign(pathlib.Path(path) if path is not None else None, spec, sample)
+
+
+def load_campaign(path: str | pathlib.Path) -> Campaign:
+    """Read and check a campaign file (TOML)."""
+    path = pathlib.Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CampaignFileError(str(path), [f"{ROOT}: file not found"]) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise CampaignFileError(str(path), [f"{ROOT}: not valid TOML: {exc}"]) from None
+    return check_campaign(doc, path)
+
+
+__all__ = ["Campaign", "SCHEMA", "PLAN_KINDS", "check_campaign", "load_campaign", "DEG"]

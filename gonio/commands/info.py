@@ -1,0 +1,58 @@
+"""``gonio info FILE``: what a campaign or table file holds (log, calibration, tables, size)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="describe a campaign or table file", description=__doc__)
+    p.add_argument("file", metavar="FILE", help="an .h5 campaign/table file or a MERL .binary")
+    p.set_defaults(func=run)
+
+
+def _log_lines(path: str) -> list[str]:
+    import h5py
+    import numpy as np
+
+    from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, CampaignReader
+
+    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+        if LOG not in f:
+            return ["log             none (a table file)"]
+        spec = json.loads(f["campaign"].attrs.get("spec_json", "{}"))
+    with CampaignReader(path) as reader:
+        rows = reader.readings()
+    cal = (rows["flags"] & FLAG_CALIBRATION) != 0
+    count = lambda bit: int(np.count_nonzero(rows["flags"][~cal] & bit))  # noqa: E731
+    t = float(rows["t_instrument"][-1]) if len(rows) else 0.0
+    plan = spec.get("plan", {})
+    return [
+        f"campaign        {spec.get('name') or '(unnamed)'}: {plan.get('kind', '?')} plan, seed {spec.get('seed')}",
+        f"log             {int(np.count_nonzero(~cal))} readings + {int(np.count_nonzero(cal))} calibration, "
+        f"{reader.channels} channel(s)",
+        f"flags           blind {count(FLAG_BLIND)}, saturated {count(FLAG_SATURATED)}, retried {count(FLAG_RETRIED)}",
+        f"instrument time {t:.1f} s (to the last reading's start)",
+    ]
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import tables
+
+    path = args.file
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no such file: {path}")
+    lines = [f"file            {path} ({os.path.getsize(path):,} bytes)"]
+    if path.endswith((".h5", ".hdf5")):
+        lines += _log_lines(path)
+    for name, t in tables.open(path).items():
+        mask = np.asarray(t.mask)
+        shape = "x".join(str(n) for n in t.param.shape)
+        lines.append(f"table {name:9s} {t.param.kind} {shape}, {t.channels} channel(s), "
+                     f"{int(mask.sum())} of {mask.size} cells valid, method {t.method}")
+    print("\n".join(lines))
+    return 0

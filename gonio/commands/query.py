@@ -1,0 +1,63 @@
+"""``gonio query FILE --wi-deg θ,φ --wo-deg θ,φ``: evaluate a stored table at one direction pair.
+
+Angles are degrees: θ from the normal, φ the azimuth from the tangent x toward y.  Prints
+f_r (1/sr, no cosine factor) per channel.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from gonio.errors import UsageError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("query", help="f_r of a stored table at (wi, wo)", description=__doc__)
+    p.add_argument("file", metavar="FILE", help="an .h5 campaign/table file or a MERL .binary")
+    p.add_argument("--wi-deg", required=True, metavar="θ,φ", help="light direction, degrees")
+    p.add_argument("--wo-deg", required=True, metavar="θ,φ", help="detector direction, degrees")
+    p.add_argument("--table", default=None, help="table name (default: the only / first one)")
+    p.add_argument("--method", choices=("nearest", "linear", "cubic"), default=None, help="interpolation")
+    p.set_defaults(func=run)
+
+
+def parse_direction(text: str, option: str):
+    """``"30,90"`` -> unit vector (3,) of θ = 30°, φ = 90°."""
+    import numpy as np
+
+    from sim.geometry import spherical_to_cartesian
+
+    try:
+        theta, phi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option} {text!r}: expected θ,φ in degrees, e.g. 30,0") from None
+    if not (0.0 <= theta <= 90.0 and np.isfinite(phi)):
+        raise UsageError(f"{option} {text!r}: θ must lie in [0, 90] degrees")
+    return spherical_to_cartesian(np.radians(theta), np.radians(phi))
+
+
+def pick_table(path: str, name: str | None):
+    """The named table of a file (or its first one)."""
+    import tables
+
+    found = tables.open(path)
+    if not len(found):
+        raise UsageError(f"{path} holds no table (run or resume the campaign to grid one)")
+    if name is None:
+        return next(iter(found.values()))
+    if name not in found:
+        raise UsageError(f"no table {name!r} in {path}; it holds {sorted(found)}")
+    return found[name]
+
+
+def run(args: argparse.Namespace) -> int:
+    wi, wo = parse_direction(args.wi_deg, "--wi-deg"), parse_direction(args.wo_deg, "--wo-deg")
+    table = pick_table(args.file, args.table)
+    if args.method:
+        table = table.with_method(args.method)
+    values = table.eval(wi, wo).reshape(-1)
+    names = getattr(table, "wavelengths_nm", None) or range(len(values))
+    for key, v in zip(names, values):
+        label = f"{key:g} nm" if isinstance(key, float) else f"channel {key}"
+        print(f"{label}: {v:.6g} 1/sr")
+    return 0

@@ -1,0 +1,110 @@
+"""The embedded mock: the simulated instrument's firmware on ptys, for campaigns with no hardware.
+
+This is the only module of the acquisition layer that knows the simulation.
+:func:`start_mock` serves :func:`drivers.mock.serve` firmware bound to a
+:class:`sim.instrument.VirtualInstrument` measuring ``sample``; the campaign then connects a
+:class:`gonio.instrument.Gonioreflectometer` to :attr:`MockRig.urls` exactly as it would to
+``/dev/ttyUSB0``.  :meth:`MockRig.exchange` is the rig's sample changer (it mounts the
+Spectralon reference for calibration) and :meth:`MockRig.reference_fr` the reference's f_r
+at the instrument's channel wavelengths.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.mock import MockServer, serve
+from sim.instrument import CALIBRATION_POSES, InstrumentConfig, spectralon_reference
+
+
+@dataclass
+class MockRig:
+    """A running embedded mock; close it (or use ``with``) to stop its thread and ptys."""
+
+    server: MockServer
+    _sample: Any = field(default=None, repr=False)
+
+    @property
+    def urls(self) -> dict[str, str]:
+        """pty path per device (``motion``, ``detector``, ``lamp``)."""
+        return {name: self.server.ports[name] for name in ("motion", "detector", "lamp")}
+
+    @property
+    def instrument(self) -> Any:
+        """The simulated instrument behind the firmware."""
+        return self.server.instrument
+
+    def reference_fr(self) -> NDArray[np.float64]:
+        """f_r (1/sr) of the Spectralon reference at each channel's wavelength, shape (C,)."""
+        return spectralon_reference(self.instrument.channel_wavelengths).albedo / math.pi
+
+    def exchange(self, reference: bool) -> None:
+        """Mount the reference (True) or put the sample back (False)."""
+        with self.server.lock:
+            inst = self.instrument
+            if reference:
+                self._sample = inst.sample
+                inst.sample = spectralon_reference(inst.channel_wavelengths)
+            elif self._sample is not None:
+                inst.sample, self._sample = self._sample, None
+
+    def close(self) -> None:
+        """Stop serving (idempotent)."""
+        self.server.close()
+
+    def __enter__(self) -> "MockRig":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_mock(sample: Any, *, seed: int = 0, time_scale: float = 0.0, ideal: bool = False,
+               faults: Mapping[str, Any] | None = None, baudrate: int | None = None) -> MockRig:
+    """Serve the three devices of a simulated instrument measuring ``sample`` on ptys.
+
+    Parameters
+    ----------
+    sample : object with ``eval(wi, wo)``
+        The sample under test (any :mod:`sim.brdf` model or table).
+    seed : int
+        Instrument noise seed.
+    time_scale : float
+        Instrument seconds per wall second (0 = instant).
+    ideal : bool
+        Use :meth:`sim.instrument.InstrumentConfig.ideal` (no noise, drift, backlash).
+    faults : dict, optional
+        Fault injection per device, as :func:`drivers.mock.serve` takes it.
+    baudrate : int, optional
+        Emulated line speed.
+    """
+    config = instrument_config(ideal)
+    warm_up(sample, config)
+    server = serve(sample, config=config, seed=seed, time_scale=time_scale, faults=faults, baudrate=baudrate)
+    return MockRig(server)
+
+
+def warm_up(sample: Any, config: InstrumentConfig) -> None:
+    """Take one reading of ``sample`` on a throwaway instrument, so that the kernels are
+    compiled before the firmware serves (a first-reading compile would time out requests)."""
+    from sim.instrument import VirtualInstrument
+
+    inst = VirtualInstrument(sample, config=config)
+    inst.home()
+    inst.wait()
+    inst.set_lamp(True)
+    inst.set_shutter(True)
+    inst.measure()
+
+
+def instrument_config(ideal: bool = False) -> InstrumentConfig:
+    """The configuration :func:`start_mock` uses."""
+    return InstrumentConfig.ideal() if ideal else InstrumentConfig()
+
+
+__all__ = ["MockRig", "start_mock", "instrument_config", "CALIBRATION_POSES"]

@@ -1,0 +1,194 @@
+"""End-to-end campaigns through the pty mock: accuracy, instrument time, reductions, scenes, faults.
+
+Every campaign here runs the real stack: plan -> runner -> Gonioreflectometer -> drivers ->
+pty -> mock firmware -> simulated instrument, with the log in HDF5 and the table gridded.
+Grids are small and the mock runs at time scale 0 so the module stays well under a minute.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import tables
+from gonio.campaign import run_campaign
+from gonio.campaign_plan import calibrated_rows, calibration_groups
+from gonio.motion import MotionModel
+from gonio.plans import Symmetry, cover, expected_count
+from gonio.poses import directions, pose_distance
+from gonio.scene import parse_scene
+from gonio_campaign_helpers import DEG, error_bound, make_campaign, watchdog  # noqa: F401
+from sim.instrument import InstrumentConfig
+from tables.metrics import cosine_weighted_rel_rmse
+from tables.store import FLAG_BLIND, FLAG_CALIBRATION, CampaignReader
+
+
+def _rows(path):
+    with CampaignReader(path) as r:
+        return r.readings()
+
+
+def _calibration_rel(rows) -> float:
+    from gonio.instrument import calibration_factor
+
+    (group,) = calibration_groups(rows)
+    factor, unc = calibration_factor(1.0, group["value"], group["uncertainty"])
+    return float(np.max(unc / factor))
+
+
+def _measured(rows, reference):
+    meas = calibrated_rows(rows, reference)
+    return meas[(meas["flags"] & FLAG_BLIND) == 0]
+
+
+@pytest.fixture(scope="module")
+def ggx_run(tmp_path_factory):
+    """One isotropic half/difference campaign on a GGX gold conductor (shared by two tests)."""
+    tmp = tmp_path_factory.mktemp("ggx")
+    campaign = make_campaign(tmp, "ggx", plan={"kind": "half_diff", "n_theta_h": 6, "n_theta_d": 6, "n_phi_d": 6})
+    summary = run_campaign(campaign, progress=False)
+    return campaign, summary, _rows(campaign.output)
+
+
+def test_isotropic_ggx_conductor_error_within_noise_and_resolution(ggx_run):
+    """The table's error against the sample's eval stays below a bound derived from the instrument.
+
+    The half/difference plan measures exactly the table's cell centres (commanded poses ==
+    nodes), so each valid cell holds one calibrated reading and its error is that reading's.
+    Where the beam footprint fits in the detector's field of view (r_beam / cos θ <= r_fov
+    for θi and, by reciprocity of the geometry, θo: θ <= 78° for 2 mm and 10 mm), a reading at commanded pose p
+    differs from f(p) by at most (per channel, ``gonio_campaign_helpers.error_bound``)
+
+        Δ(p) = 3 σ(p)                                   detector shot/read + monitor noise
+             + ‖f(p + δ e_a) - f(p)‖_a                  pose error δ = tilt 0.02° + 3 x 0.01°
+                                                        repeatability + 0.005° backlash + encoder
+             + Σ_a |Δ²_a f| / 8 at r = 0.5° and 0.1°    mean over the aperture / beam cones
+                                                        (uniform disk: E[x²] = r²/4 per axis)
+             + (3 u_k + t) f(p)                         calibration: noise u_k, and the tilt t
+                                                        seen by the reference at 0/45
+
+    so every such cell is within Δ(p), and the cosine-weighted relative RMSE over them is at
+    most E_max = ‖Δ cosθi‖ / ‖f cosθi‖.  For this sample E_max is well under 1 %, so a
+    mis-mapped cell (a wrong θd or φd costs tens of percent) fails the test.  At grazing
+    angles the footprint, r_beam / cos θ long, overfills the field of view (a pose-dependent
+    systematic a real instrument has too): at least min(1, cos θ r_fov / r_beam) of it is
+    seen along its long axis, per direction, so those cells may read low by up to
+    1 - min(1, cos θi r_fov/r_beam) min(1, cos θo r_fov/r_beam) more.
+    """
+    campaign, summary, rows = ggx_run
+    truth = campaign.sample
+    cfg = InstrumentConfig()
+    meas = _measured(rows, _reference(campaign))
+    wi, wo = directions(meas["commanded"])
+    f = truth.eval(wi, wo)
+    bound = error_bound(truth, meas, _calibration_rel(rows))
+    grazing = cfg.source.beam_radius / cfg.detector.fov_radius  # cos θ below which the footprint overfills
+    inside = (wi[:, 2] >= grazing) & (wo[:, 2] >= grazing)
+    w = wi[:, 2:3]
+    err = cosine_weighted_rel_rmse(f[inside], meas["value"][inside], wi[inside, 2])
+    e_max = float(np.sqrt(np.sum((bound[inside] * w[inside]) ** 2) / np.sum((f[inside] * w[inside]) ** 2)))
+    assert np.count_nonzero(inside) > 0.8 * len(inside)
+    assert np.all(np.abs(meas["value"] - f)[inside] <= bound[inside])
+    assert err <= e_max, f"error {err:.4%} above the derived bound {e_max:.4%}"
+    assert e_max < 0.01, f"bound {e_max:.3%} too loose to mean anything"
+    seen = np.minimum(1, wi[:, 2:3] / grazing) * np.minimum(1, wo[:, 2:3] / grazing)  # footprint fraction in view
+    assert np.all(np.abs(meas["value"] - f) <= (1 - seen) * f + bound)
+    # the table holds exactly these readings at its nodes, and the summary's error is theirs
+    table = tables.open(campaign.output)["measured"]
+    assert summary.valid_cells == summary.readings - summary.blind.get("refused", 0)
+    assert np.allclose(table.eval(wi, wo), meas["value"], rtol=1e-9, atol=0)
+    assert summary.error == pytest.approx(cosine_weighted_rel_rmse(f, meas["value"], wi[:, 2]), rel=1e-6)
+
+
+def _reference(campaign):
+    from gonio.mockrig import start_mock
+
+    with start_mock(campaign.sample) as rig:
+        return rig.reference_fr()
+
+
+def test_instrument_time_is_modelled_move_settle_and_integration(ggx_run):
+    """Summary instrument time = Σ modelled moves + settling + integrations between readings.
+
+    Between consecutive readings k-1, k (calibration included) the instrument spends the
+    move c(p_{k-1}, p_k) (concurrent trapezoidal axes plus settling, ``gonio.motion``) and
+    reading k-1's integration, read-out and range changes; the summary runs from the first
+    reading's start to the end of the last integration.
+    """
+    campaign, summary, rows = ggx_run
+    cfg = InstrumentConfig()
+    det = cfg.detector
+    live = rows[np.isfinite(rows["value"][:, 0])]  # every reading taken (calibration included)
+    steps = np.round(live["commanded"] * 1e6) / 1e6  # the controller moves in whole µrad steps
+    moves = MotionModel.from_config(cfg).move_times(steps[:-1], steps[1:])
+    tau = campaign.spec["detector"]["integration_time_s"]
+    ranges = np.abs(np.diff(live["range"].astype(float))) * det.range_change_time
+    expected = moves.sum() + (len(live) - 1) * (tau + det.readout_time) + ranges.sum() + tau
+    assert summary.instrument_time_s == pytest.approx(expected, rel=1e-6, abs=1e-6)
+    gaps = np.diff(live["t_instrument"])
+    assert np.allclose(gaps, moves + tau + det.readout_time + ranges, rtol=1e-9, atol=1e-9)
+
+
+def test_reductions_drop_readings_by_the_burnside_factor(tmp_path):
+    """Reciprocity + isotropy: planned poses drop from (n_t n_φ)² to the orbit count, error stays."""
+    n_t, n_p = 3, 6
+    grid = {"kind": "grid", "n_theta": n_t, "n_phi": n_p}
+    full = run_campaign(make_campaign(tmp_path, "full", plan=grid), progress=False)
+    red_c = make_campaign(tmp_path, "red", plan={**grid, "reciprocal": True, "isotropic": True})
+    red = run_campaign(red_c, progress=False)
+    planned = lambda s: s.readings + sum(v for k, v in s.blind.items() if k != "refused")  # noqa: E731
+    assert planned(full) == (n_t * n_p) ** 2
+    assert planned(red) == expected_count(n_t, n_p, Symmetry(reciprocal=True, isotropic=True))
+    assert planned(full) / planned(red) == pytest.approx((n_t * n_p) ** 2 / expected_count(n_t, n_p, Symmetry(True, True)))
+    rows = _rows(red_c.output)
+    noise = cosine_weighted_rel_rmse(np.zeros_like(rows["value"]), rows["uncertainty"], np.ones(len(rows)))
+    assert red.error <= full.error + 3 * noise + 2e-3, (red.error, full.error, noise)
+    assert red.valid_cells >= full.valid_cells  # symmetric images fill cells whose own pose is blind
+
+
+def test_scene_plan_covers_every_query_within_tolerance(tmp_path):
+    """A scene needs a small fraction of the grid, and every query has a reading within τ."""
+    scene = {"tolerance_deg": 6.0, "isotropic": True, "reciprocal": True, "camera": {"position": [0.0, 0.0, 5.0]},
+             "lights": [{"position": [3.0, 0.0, 4.0]}], "objects": [{"shape": "sphere", "samples": 300}]}
+    campaign = make_campaign(tmp_path, "scene", plan={"kind": "scene", "scene": scene})
+    coverage = cover(parse_scene(scene))
+    assert coverage.fraction < 0.1
+    summary = run_campaign(campaign, progress=False)
+    rows = _rows(campaign.output)
+    meas = rows[(rows["flags"] & (FLAG_CALIBRATION | FLAG_BLIND)) == 0]
+    assert summary.readings + sum(summary.blind.values()) - summary.blind.get("refused", 0) == len(coverage.poses)
+    # every query whose answering pose the instrument can take is answered within τ
+    d = pose_distance(coverage.queries[:, None, :], meas["commanded"][None, :, :])
+    nearest = np.min(d, axis=1)
+    from sim.instrument import reachable
+
+    ok = reachable(coverage.poses[coverage.answer])
+    assert np.all(nearest[ok] <= coverage.tolerance + 1e-9)
+    assert np.count_nonzero(ok) >= 0.8 * len(ok)
+    assert summary.reading_error < 0.02
+
+
+def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
+    """With line, device and detector faults injected the table equals the fault-free one within noise."""
+    plan = {"kind": "half_diff", "n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}
+    clean_c = make_campaign(tmp_path, "clean", plan=plan)
+    faults = {"motion": {"drop": 0.03, "corrupt": 0.02, "stall": 0.03, "reset": 0.005, "seed": 1},
+              "detector": {"drop": 0.03, "corrupt": 0.02, "saturate": 0.05, "reset": 0.01, "seed": 2},
+              "lamp": {"drop": 0.05, "seed": 3}}
+    faulty_c = make_campaign(tmp_path, "faulty", plan=plan,
+                             instrument={"timeout_s": 0.2, "mock": {"faults": faults}})
+    clean = run_campaign(clean_c, progress=False)
+    faulty = run_campaign(faulty_c, progress=False)
+    assert faulty.recoveries, "no fault was injected"
+    assert faulty.readings == clean.readings and faulty.valid_cells == clean.valid_cells
+    a, b = tables.open(clean_c.output)["measured"], tables.open(faulty_c.output)["measured"]
+    mask = np.asarray(a.mask) & np.asarray(b.mask)
+    assert np.array_equal(np.asarray(a.mask), np.asarray(b.mask))
+    va, vb = np.asarray(a.values)[mask], np.asarray(b.values)[mask]
+    sa, sb = np.asarray(a.uncertainty)[mask], np.asarray(b.uncertainty)[mask]
+    rows = _measured(_rows(clean_c.output), None)
+    pose_term = error_bound(clean_c.sample, rows, 0.0) - 3 * rows["uncertainty"]
+    allowed = 4 * np.sqrt(sa**2 + sb**2) + 2 * np.max(pose_term) + 0.02 * np.abs(va)
+    assert np.all(np.abs(va - vb) <= allowed), np.max(np.abs(va - vb) / allowed)
