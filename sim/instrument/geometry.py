@@ -64,44 +64,62 @@ def _unit(theta, phi):
     return st * math.cos(phi), st * math.sin(phi), math.cos(theta)
 
 
+@njit(inline="always", **JIT)
+def _decide(ti, pi, to, po, gamma, limits, strict):
+    """Reason code from the stage angles and the separation γ (see the module docstring)."""
+    half_pi, two_pi = 0.5 * math.pi, 2.0 * math.pi
+    ok = (0.0 <= ti <= half_pi) and (0.0 <= to <= half_pi) and (0.0 <= pi <= two_pi) and (0.0 <= po <= two_pi)
+    if strict and not ok:
+        return 1
+    if abs(ti) > limits[0]:
+        return 2
+    if abs(to) > limits[0]:
+        return 3
+    if gamma < limits[1]:
+        return 4
+    if gamma < half_pi and limits[2] * math.sin(gamma) < limits[3]:
+        return int(limits[4])
+    return 0
+
+
+@njit(inline="always", **JIT)
+def _separation(ix, iy, iz, ox, oy, oz):
+    cx, cy, cz = iy * oz - iz * oy, iz * ox - ix * oz, ix * oy - iy * ox
+    return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ix * ox + iy * oy + iz * oz)
+
+
 @njit(parallel=True, **JIT)
 def _blind_rows(poses, limits, strict, out):
     """Reason codes of poses (M, 4); ``limits`` = (grazing, min separation, front arm radius,
     reach, shadow code)."""
-    half_pi, two_pi = 0.5 * math.pi, 2.0 * math.pi
-    for m in prange(poses.shape[0]):
-        ti, pi, to, po = poses[m, 0], poses[m, 1], poses[m, 2], poses[m, 3]
-        ok = (0.0 <= ti <= half_pi) and (0.0 <= to <= half_pi) and (0.0 <= pi <= two_pi) and (0.0 <= po <= two_pi)
-        if strict and not ok:
-            out[m] = 1
-            continue
-        if abs(ti) > limits[0]:
-            out[m] = 2
-            continue
-        if abs(to) > limits[0]:
-            out[m] = 3
-            continue
-        ix, iy, iz = _unit(ti, pi)
-        ox, oy, oz = _unit(to, po)
-        cx, cy, cz = iy * oz - iz * oy, iz * ox - ix * oz, ix * oy - iy * ox
-        gamma = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ix * ox + iy * oy + iz * oz)
-        if gamma < limits[1]:
-            out[m] = 4
-        elif gamma < half_pi and limits[2] * math.sin(gamma) < limits[3]:
-            out[m] = int(limits[4])
-        else:
-            out[m] = 0
-
-
-@njit(parallel=True, **JIT)
-def _sample_rows(poses, rotation, wi, wo):
-    """Sample-frame unit vectors (rows of Rᵀ w) of poses (M, 4)."""
     for m in prange(poses.shape[0]):
         ix, iy, iz = _unit(poses[m, 0], poses[m, 1])
         ox, oy, oz = _unit(poses[m, 2], poses[m, 3])
+        gamma = _separation(ix, iy, iz, ox, oy, oz)
+        out[m] = _decide(poses[m, 0], poses[m, 1], poses[m, 2], poses[m, 3], gamma, limits, strict)
+
+
+@njit(parallel=True, **JIT)
+def _sample_rows(poses, rotation, limits, wi, wo, code):
+    """Sample-frame unit vectors (rows of Rᵀ w) of poses (M, 4) and their (non-strict)
+    reason codes."""
+    for m in prange(poses.shape[0]):
+        ix, iy, iz = _unit(poses[m, 0], poses[m, 1])
+        ox, oy, oz = _unit(poses[m, 2], poses[m, 3])
+        code[m] = _decide(poses[m, 0], poses[m, 1], poses[m, 2], poses[m, 3],
+                          _separation(ix, iy, iz, ox, oy, oz), limits, False)
         for j in range(3):
             wi[m, j] = ix * rotation[0, j] + iy * rotation[1, j] + iz * rotation[2, j]
             wo[m, j] = ox * rotation[0, j] + oy * rotation[1, j] + oz * rotation[2, j]
+
+
+def _limits(cfg: InstrumentConfig) -> NDArray[np.float64]:
+    g = cfg.geometry
+    if g.detector_radius <= g.source_radius:
+        front, reach, shadow = g.detector_radius, g.detector_head_radius + cfg.source.beam_radius, 5
+    else:
+        front, reach, shadow = g.source_radius, g.source_head_radius + cfg.detector.fov_radius, 6
+    return np.array([g.grazing_limit, g.min_separation, front, reach, shadow], dtype=np.float64)
 
 
 def blind_code(pose: ArrayLike, config: InstrumentConfig | None = None, strict: bool = True) -> NDArray[np.int8]:
@@ -111,13 +129,8 @@ def blind_code(pose: ArrayLike, config: InstrumentConfig | None = None, strict: 
     repeatability error past θ = 0 or φ = 0).  Non-finite angles are out of range.
     """
     cfg = config if config is not None else InstrumentConfig()
-    g = cfg.geometry
     p = as_poses(pose)
-    if g.detector_radius <= g.source_radius:
-        front, reach, shadow = g.detector_radius, g.detector_head_radius + cfg.source.beam_radius, 5
-    else:
-        front, reach, shadow = g.source_radius, g.source_head_radius + cfg.detector.fov_radius, 6
-    limits = np.array([g.grazing_limit, g.min_separation, front, reach, shadow], dtype=np.float64)
+    limits = _limits(cfg)
     flat = np.ascontiguousarray(p.reshape(-1, 4))
     out = np.empty(flat.shape[0], dtype=np.int8)
     _blind_rows(flat, limits, bool(strict), out)
@@ -173,11 +186,13 @@ def tilt_matrix(tilt: float, azimuth: float) -> NDArray[np.float64]:
     return np.eye(3) + math.sin(tilt) * kx + (1.0 - math.cos(tilt)) * (kx @ kx)
 
 
-def sample_directions(pose: NDArray, rotation: NDArray) -> tuple[NDArray, NDArray]:
-    """Sample-frame (wi, wo) ``(N, 3)`` of instrument poses ``(N, 4)``, contiguous."""
-    wi, wo = np.empty((pose.shape[0], 3)), np.empty((pose.shape[0], 3))
-    _sample_rows(np.ascontiguousarray(pose), np.ascontiguousarray(rotation), wi, wo)
-    return wi, wo
+def sample_directions(pose: NDArray, rotation: NDArray, config: InstrumentConfig) -> tuple[NDArray, NDArray, NDArray]:
+    """Sample-frame (wi, wo) ``(N, 3)`` of actual poses ``(N, 4)`` and their blind codes ``(N,)``
+    (without the range test: see :func:`blind_code` with ``strict=False``)."""
+    n = pose.shape[0]
+    wi, wo, code = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int8)
+    _sample_rows(np.ascontiguousarray(pose), np.ascontiguousarray(rotation), _limits(config), wi, wo, code)
+    return wi, wo, code
 
 
 @njit(inline="always", **JIT)
@@ -198,6 +213,8 @@ def overfill_fraction(ix, iy, iz, ox, oy, oz, beam_radius, fov_radius):
     the normal and beyond θi ≈ 82° with the detector at 45°; the signal then falls as the
     fraction.  Arguments are sample-frame direction components (both above the horizon).
     """
+    if beam_radius <= fov_radius * iz:  # the spot's longest axis fits: λ1 <= (r_b / (r_fov cosθi))²
+        return 1.0
     si = math.hypot(ix, iy)
     so = math.hypot(ox, oy)
     ci, sn_i = (ix / si, iy / si) if si > 0.0 else (1.0, 0.0)

@@ -12,7 +12,7 @@ from sim.errors import ParameterError
 from sim.instrument.config import AXES, InstrumentConfig
 from sim.instrument.cubature import cone_average, delta_average
 from sim.instrument.errors import NotHomedError, SettingError, TimeValueError
-from sim.instrument.geometry import as_poses, blind_code, require_reachable, sample_directions, tilt_matrix
+from sim.instrument.geometry import as_poses, require_reachable, sample_directions, tilt_matrix
 from sim.instrument.reading import Reading, Readings
 from sim.instrument import readout as ro
 from sim.instrument.rng import STREAM_SETUP, poisson, uniform
@@ -319,10 +319,10 @@ class VirtualInstrument:
     def _acquire(self, load, encoder, delay, flags, integrate) -> Readings:
         """Cubature, then the sequential read-out kernel; advances the clock."""
         n = load.shape[0]
-        wi, wo = sample_directions(load, self._rotation)
+        wi, wo, code = sample_directions(load, self._rotation, self.config)
         fbar, points, unresolved = self.cone_average(wi, wo, integrate)
         flags = flags | np.where(unresolved, ro.FLAG_UNRESOLVED, 0)
-        blind = blind_code(load, self.config, strict=False) != 0
+        blind = code != 0
         cos_nom = np.cos(encoder[:, 2])  # the software's idea of θo (homed: encoder = angle)
         p = self._params()
         out = {k: np.empty((n, self.channels)) for k in ("signal", "raw_value", "value", "uncertainty", "monitor")}

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from sim.instrument.rng import STREAM_STAGE, normal
+from sim.instrument.rng import STREAM_STAGE, normal_pair
 from sim.numerics import JIT, njit
 
 
@@ -111,6 +111,8 @@ def plan_moves(motor, side, eps, targets, speed, accel, settle, backlash, repeat
     for k in range(targets.shape[0]):
         motion = 0.0
         ready = 0.0
+        z0, z1 = normal_pair(seed, STREAM_STAGE, (serial0 + k) * 2)
+        z2, z3 = normal_pair(seed, STREAM_STAGE, (serial0 + k) * 2 + 1)
         for a in range(4):
             delta = targets[k, a] - motor[a]
             if delta != 0.0:
@@ -118,7 +120,8 @@ def plan_moves(motor, side, eps, targets, speed, accel, settle, backlash, repeat
                 motion = max(motion, duration)
                 ready = max(ready, duration + settle[a])
                 side[a] = 1.0 if delta > 0.0 else -1.0
-                eps[a] = repeat[a] * normal(seed, STREAM_STAGE, (serial0 + k) * 4 + a) if repeat[a] > 0.0 else 0.0
+                z = z0 if a == 0 else (z1 if a == 1 else (z2 if a == 2 else z3))
+                eps[a] = repeat[a] * z
                 motor[a] = targets[k, a]
             load_out[k, a] = motor[a] + 0.5 * backlash[a] * (1.0 - side[a]) + eps[a]
         motion_out[k] = motion
