@@ -1,8 +1,9 @@
 """Fixtures of the driver tests: a served mock instrument, or real ports from the environment.
 
 ``GONIO_TEST_PORTS="motion=URL,detector=URL,lamp=URL"`` (or ``GONIO_TEST_PORT=URL`` for
-all three devices daisy-chained on one port) points the device tests at real hardware;
-tests that need the simulated instrument's truth or fault injection are then skipped.
+all three devices daisy-chained on one port) points the device tests at real hardware (or
+at a mock served elsewhere); truth comparisons are then left out and tests that need fault
+injection are skipped.
 Every test runs under a hard watchdog, so a hang fails the run instead of stalling it.
 """
 
@@ -74,7 +75,15 @@ def ports(request):
 
 @pytest.fixture
 def truth(request):
-    """The mock server (for the instrument's truth); skips against real hardware."""
+    """The mock server behind ``ports`` (the instrument's truth), or None on real hardware."""
     if external_ports() is not None:
-        pytest.skip("needs the simulated instrument's truth (mock only)")
+        return None
+    return request.getfixturevalue("mock_server")
+
+
+@pytest.fixture
+def mock_only(request):
+    """The mock server; skips the test on real hardware (fault injection, truth needed)."""
+    if external_ports() is not None:
+        pytest.skip("needs the mock firmware (fault injection or the instrument's truth)")
     return request.getfixturevalue("mock_server")

@@ -35,6 +35,12 @@ def true_steps(server) -> dict[str, int]:
 
 
 @pytest.fixture
+def truth(mock_only):
+    """Fault injection needs the mock: these tests skip on real hardware."""
+    return mock_only
+
+
+@pytest.fixture
 def motion(truth):
     with MotionController(truth.ports["motion"], **FAST) as m:
         m.home()

@@ -1,8 +1,9 @@
 """Every documented command round-trips, replies are matched by message id.
 
 Runs against the mock by default, or against the ports named by ``GONIO_TEST_PORTS`` /
-``GONIO_TEST_PORT`` (see conftest.py); comparisons with the simulated instrument's truth use
-the ``truth`` fixture and are skipped on real hardware.
+``GONIO_TEST_PORT`` (see conftest.py).  Every test first brings the devices to their
+power-up state with documented commands, so it does not depend on what ran before;
+comparisons with the simulated instrument's truth are made only when ``truth`` is the mock.
 """
 
 from __future__ import annotations
@@ -62,6 +63,18 @@ def test_the_document_has_examples_for_every_device():
     assert devices == {1, 2, 3}
 
 
+def power_up(ports: dict[str, str]) -> None:
+    """Put every device in its power-up state: controller reset, detector and lamp ``*RST``."""
+    with MotionController(ports["motion"], timeout=TIMEOUT) as motion, Detector(
+        ports["detector"], timeout=TIMEOUT
+    ) as detector, Lamp(ports["lamp"], timeout=TIMEOUT) as lamp:
+        motion.reset()
+        motion.clear_warnings()
+        for device in (detector, lamp):
+            device.request("*RST", check_flags=False)
+            device.request("*CLS", check_flags=False)
+
+
 def prepare(ports: dict[str, str], address: int) -> None:
     """The state the detector examples assume: homed stages, lamp on, shutter open."""
     if address == 2:
@@ -71,7 +84,8 @@ def prepare(ports: dict[str, str], address: int) -> None:
             lamp.set_shutter(True)
 
 
-def test_documented_exchanges_replay(ports, truth):
+def test_documented_exchanges_replay(ports):
+    power_up(ports)
     for block in documented_exchanges():
         address = decode_request(block[0][0]).address
         prepare(ports, address)
@@ -92,7 +106,8 @@ def devices(ports):
         yield m, d, lamp
 
 
-def test_motion_commands(devices, truth):
+def test_motion_commands(ports, devices, truth):
+    power_up(ports)
     motion = devices[0]
     assert motion.identify().startswith("GONIO-MC4")
     assert not motion.status().homed
@@ -107,11 +122,12 @@ def test_motion_commands(devices, truth):
     target = {"light_theta": 0.7, "light_phi": 1.2, "detector_theta": 0.4, "detector_phi": 4.0}
     motion.move_to(target)
     got = motion.positions()
-    with truth.lock:
-        real = truth.instrument.positions()
     for axis in AXES:
-        assert got[axis] == pytest.approx(real[axis], abs=0.5e-6)
         assert got[axis] == pytest.approx(target[axis], abs=1e-3)
+    if truth is not None:
+        with truth.lock:
+            real = truth.instrument.positions()
+        assert all(got[axis] == pytest.approx(real[axis], abs=0.5e-6) for axis in AXES)
     motion.move_to({"light_theta": 0.2})
     assert motion.positions()["light_theta"] == pytest.approx(0.2, abs=1e-3)
     with pytest.raises(RejectedError) as err:
@@ -125,7 +141,8 @@ def test_motion_commands(devices, truth):
     assert set(motion.clear_warnings()) == {"WH", "WR"}
 
 
-def test_detector_commands(devices, truth):
+def test_detector_commands(ports, devices, truth):
+    power_up(ports)
     motion, detector, lamp = devices
     motion.home()
     lamp.set_output(True)
@@ -140,10 +157,12 @@ def test_detector_commands(devices, truth):
     before = detector.count()
     reading = detector.read()
     assert reading.count == before + 1 == detector.count()
-    with truth.lock:
-        real = truth.firmware["detector"].truth[reading.count]
-    assert reading.value == tuple(real.value) and reading.uncertainty == tuple(real.uncertainty)
-    assert reading.pose == tuple(real.pose) and reading.gain_range == tuple(real.gain_range)
+    assert all(v > 0 for v in reading.value) and all(u > 0 for u in reading.uncertainty)
+    if truth is not None:
+        with truth.lock:
+            real = truth.firmware["detector"].truth[reading.count]
+        assert reading.value == tuple(real.value) and reading.uncertainty == tuple(real.uncertainty)
+        assert reading.pose == tuple(real.pose) and reading.gain_range == tuple(real.gain_range)
     assert detector.fetch() == reading
     with pytest.raises(RejectedError) as err:
         detector.call("CONF:RANG", 99)
@@ -152,7 +171,8 @@ def test_detector_commands(devices, truth):
     assert detector.count() == 0 and detector.gain_range() == "auto"
 
 
-def test_lamp_commands(devices, truth):
+def test_lamp_commands(ports, devices):
+    power_up(ports)
     lamp = devices[2]
     assert lamp.identify().startswith("GONIO,QTH")
     lamp.set_output(True)
@@ -172,11 +192,11 @@ def test_lamp_commands(devices, truth):
     lamp.clear()
 
 
-def test_replies_are_matched_by_message_id(ports, truth):
+def test_replies_are_matched_by_message_id(ports, mock_only):
     """Late duplicates land in later exchanges and are skipped by id, never taken."""
     from drivers.mock import FaultConfig
 
-    truth.firmware["motion"].faults.configure(FaultConfig(duplicate=1.0, duplicate_s=0.002))
+    mock_only.firmware["motion"].faults.configure(FaultConfig(duplicate=1.0, duplicate_s=0.002))
     with MotionController(ports["motion"], timeout=TIMEOUT) as motion:
         motion.home()
         for _ in range(200):

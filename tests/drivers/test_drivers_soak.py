@@ -22,6 +22,12 @@ LOSSY = dict(corrupt=0.01, drop=0.01)
 DEG = 3.141592653589793 / 180.0
 
 
+@pytest.fixture
+def truth(mock_only):
+    """Fault injection needs the mock: these tests skip on real hardware."""
+    return mock_only
+
+
 def random_pose(rng: random.Random) -> dict[str, float]:
     """A reachable pose: both arms 20-60° up, the detector on the far side."""
     return {

@@ -1,0 +1,33 @@
+"""The round-trip module runs unchanged against ports named in the environment.
+
+A mock served by this process (TCP and pty) stands in for real hardware: the module is run
+in a child pytest with ``GONIO_TEST_PORTS`` set, exactly as it would be on a rig.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+
+from sim.brdf import Lambertian
+
+from drivers.mock import serve
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+
+def test_roundtrip_module_against_environment_ports():
+    with serve(Lambertian(0.5), tcp=True) as server:
+        urls = {"motion": server.urls["motion-tcp"], "detector": server.ports["detector"], "lamp": server.urls["lamp-tcp"]}
+        env = dict(os.environ, GONIO_TEST_PORTS=",".join(f"{k}={v}" for k, v in urls.items()))
+        env.pop("GONIO_TEST_PORT", None)
+        result = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(HERE / "test_drivers_roundtrip.py")],
+            env=env, capture_output=True, text=True, timeout=120, cwd=HERE.parents[1],
+        )
+        assert not server.errors
+    summary = result.stdout.strip().splitlines()[-1]
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert "5 passed, 1 skipped" in summary, summary  # only the fault-injection test needs the mock
