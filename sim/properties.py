@@ -75,8 +75,8 @@ G_WEIGHTS[1::2] = np.concatenate([_WG[:-1], _WG[::-1]])
 GL_ORDER = 10
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GL_ORDER)
 #: Breakpoints in t = θ/θmax: graded toward 0 (ratio 3, down to 1e-9) and toward 1 (ratio 4,
-#: down to 1e-6 from the horizon).
-_T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 11)]))
+#: down to 4e-3 from the horizon).
+_T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 5)]))
 #: Number of sub-panels a φ panel is split into when its error estimate is too large.
 SPLIT = 4
 #: Offsets (in t) of the panels graded toward an off-specular peak, both sides.
