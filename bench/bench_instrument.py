@@ -45,32 +45,39 @@ def instrument(sample) -> VirtualInstrument:
     return inst
 
 
-def run(sample, poses: np.ndarray, integrate: bool) -> tuple[float, np.ndarray, float]:
-    """Best-of-3 wall time of one batch; returns (readings/s, points, instrument hours)."""
+def run(sample, poses: np.ndarray, integrate: bool) -> tuple[float, float, np.ndarray, float]:
+    """Best of 3 batches: (readings per CPU second, per wall second, points, instrument hours).
+
+    CPU time of this single-threaded process is the time on one core even when the
+    machine is shared; wall time is printed beside it.
+    """
     instrument(sample).measure_batch(poses[:200], integrate=integrate)  # compile
-    best, points, hours = np.inf, None, 0.0
+    cpu, wall, points, hours = np.inf, np.inf, None, 0.0
     for _ in range(3):
         inst = instrument(sample)
-        t0, start = time.perf_counter(), inst.now
+        c0, w0, start = time.process_time(), time.perf_counter(), inst.now
         batch = inst.measure_batch(poses, integrate=integrate)
-        best = min(best, time.perf_counter() - t0)
+        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - w0)
         points, hours = batch.points, (inst.now - start) / 3600.0
-    return poses.shape[0] / best, points, hours
+    return poses.shape[0] / cpu, poses.shape[0] / wall, points, hours
 
 
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 200_000
-    sample = Microfacet(Distribution("ggx", 0.2, 0.2), Fresnel.metal("Au"))
     poses = random_poses(n)
-    print(f"sample {sample!r}, {n} random reachable poses, numba threads = {os.environ['NUMBA_NUM_THREADS']}")
-    print(f"axes {AXES}")
-    for integrate in (False, True):
-        rate, points, hours = run(sample, poses, integrate)
-        label = "aperture + divergence cubature ON " if integrate else "aperture + divergence cubature OFF"
-        counts = {k: int(np.sum(points == k)) for k in np.unique(points)[:4]}
-        print(f"{label}: {rate:12,.0f} readings/s   cubature points per reading: mean {points.mean():.2f}, "
-              f"min {points.min()}, max {points.max()}, most common {counts}   "
-              f"(instrument time simulated: {hours:,.1f} h)")
+    print(f"{n} random reachable poses {AXES}, numba threads = {os.environ['NUMBA_NUM_THREADS']}")
+    samples = (Microfacet(Distribution("ggx", 0.2, 0.2), Fresnel.schlick_f0(0.9)),
+               Microfacet(Distribution("ggx", 0.2, 0.2), Fresnel.metal("Au")))
+    for sample in samples:
+        print(f"sample {sample!r} ({sample.channels} channel(s))")
+        for integrate in (False, True):
+            rate, wall_rate, points, hours = run(sample, poses, integrate)
+            label = "cubature ON " if integrate else "cubature OFF"
+            values, counts = np.unique(points, return_counts=True)
+            common = {int(v): int(c) for v, c in sorted(zip(values, counts), key=lambda vc: -vc[1])[:3]}
+            print(f"  {label}: {rate:12,.0f} readings per CPU-second ({wall_rate:,.0f} per wall second)   cubature points per reading: mean {points.mean():.2f}, "
+                  f"min {points.min()}, max {points.max()}, most common {common}   "
+                  f"(instrument time simulated: {hours:,.1f} h)")
 
 
 if __name__ == "__main__":
