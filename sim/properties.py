@@ -79,6 +79,8 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(GL_ORDER)
 _T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 5)]))
 #: Number of sub-panels a φ panel is split into when its error estimate is too large.
 SPLIT = 4
+#: Refinement rounds at most (each refines every panel above its share of the tolerance).
+MAX_ROUNDS = 40
 #: Offsets (in t) of the panels graded toward an off-specular peak, both sides.
 _PEAK_OFFSETS = 3.0 ** -np.arange(1, 16)
 
@@ -182,7 +184,7 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
     b = _initial_phi_breaks(wi, peaks, 16)
     lo, hi = b[:-1], b[1:]
     done = np.zeros(brdf.channels)
-    while True:
+    for _ in range(MAX_ROUNDS):
         mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         nodes = (mid[:, None] + half[:, None] * GK_NODES).reshape(-1)
         values = _theta_integral(brdf, wi, nodes, peaks).reshape(lo.size, 15, -1)
@@ -192,13 +194,14 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
         total = done + kron.sum(axis=0)
         scale = np.maximum(np.abs(total), 1e-14)
         norm_err = (err / scale).max(axis=1)
-        if norm_err.sum() <= rtol or lo.size >= max_panels:
-            return np.maximum(total, 0.0)
         refine = norm_err > 0.5 * rtol / lo.size
+        if not (norm_err.sum() > rtol) or lo.size >= max_panels or not refine.any():  # NaN stops too
+            return np.maximum(total, 0.0) if np.all(np.isfinite(total)) else total
         done = done + kron[~refine].sum(axis=0)
         lo_r, hi_r = lo[refine], hi[refine]
         cuts = lo_r[:, None] + (hi_r - lo_r)[:, None] * np.linspace(0.0, 1.0, SPLIT + 1)
         lo, hi = cuts[:, :-1].ravel(), cuts[:, 1:].ravel()
+    return np.maximum(done + kron[refine].sum(axis=0), 0.0)
 
 
 def albedo(brdf: BRDF, wi: ArrayLike, rtol: float = 1e-7, max_panels: int = 4096) -> Array:

@@ -235,3 +235,8 @@ def test_energy_check():
     assert check.theta_i == pytest.approx(math.radians(89.9)) and 0.98 < check.max_albedo <= 1.0
     wi, theta, phi = incidence_grid(5, (0.0, 1.0))
     assert wi.shape == (10, 3) and theta[0] == 0.0 and theta.max() == pytest.approx(math.radians(89.9))
+
+
+def test_albedo_of_a_nan_model_is_nan_not_a_hang():
+    rho = albedo(_Skewed("nan"), [0.0, 0.0, 1.0])
+    assert math.isnan(rho[0])
