@@ -34,8 +34,8 @@ Motion
     on the axis's next move (a stall also un-homes it); ``.inject_driver_fault(axis)``.
 
 Source and detector
-    ``.set_lamp(on)``, ``.set_shutter(open_)``, ``.set_channel(i or None)`` (filter wheel;
-    None = all channels), ``.monitor() -> ndarray`` (A, per selected channel),
+    ``.set_lamp(on)``, ``.set_shutter(open_)``, ``.set_channel(i, None or "all")`` (filter
+    wheel; None/"all" = all channels at once), ``.channels`` (C), ``.channel_wavelengths``, ``.monitor() -> ndarray`` (A, per selected channel),
     ``.set_integration_time(s)``, ``.set_gain_range(r or "auto")`` (r = 0 least
     sensitive, full scale ``DetectorConfig.full_scale(r)``).
 
@@ -44,13 +44,20 @@ Readings
     monitor-corrected), ``uncertainty``, ``raw_value``, ``signal`` (A), ``monitor`` (A),
     ``channels``, ``pose`` (actual), ``encoder_pose``, ``gain_range``, ``flags``
     (frozenset of "saturated", "blind", "unstable", "unresolved", "dark"), ``timestamp``
-    (start of integration), ``integration_time``, ``points`` (cubature evaluations).
+    (start of integration), ``integration_time``, ``points`` (BRDF evaluations of the
+    adaptive cone cubature: 17 where the lobe is wide, thousands at a sharp specular peak,
+    1 with ``integrate=False``, 0 for delta samples).
     ``.measure_batch(poses (N, 4), integrate=True) -> Readings`` (arrays; ``.reading(k)``)
     equals the loop ``move_to; wait; measure`` with the same seed, bit for bit.
 
 Geometry
     ``reachable(pose, config=None)`` and ``blind_reason(pose, config=None)``, vectorized
-    over ``(..., 4)``; reasons in :data:`BLIND_REASONS`.
+    over ``(..., 4)``; reasons in :data:`BLIND_REASONS` ("out_of_range", "grazing_light",
+    "grazing_detector", "arm_collision", "detector_shadows_beam", "source_blocks_view").
+
+Randomness
+    Counter-based (:mod:`sim.instrument.rng`): a reading's noise depends only on the seed
+    and its serial number, so batch and single calls agree and runs reproduce bit for bit.
 
 Calibration
     ``calibrate(instrument) -> Calibration`` measures the Spectralon reference

@@ -190,8 +190,13 @@ class VirtualInstrument:
         self._now += self.config.source.shutter_time
         self._shutter = bool(open_)
 
-    def set_channel(self, channel: int | None) -> None:
-        """Select one filter-wheel channel, or None for all channels at once."""
+    def set_channel(self, channel: int | str | None) -> None:
+        """Select one filter-wheel channel, or None / "all" for all channels at once.
+
+        The wheel has C filter slots and one open slot; each slot step takes
+        ``SourceConfig.filter_step_time`` (the wheel turns the shorter way).
+        """
+        channel = None if channel == "all" else channel
         if channel is not None and (isinstance(channel, bool) or not isinstance(channel, (int, np.integer))
                                     or not 0 <= channel < self.channels):
             raise SettingError(f"channel must be None or an int in [0, {self.channels - 1}]; got {channel!r}")

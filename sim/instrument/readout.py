@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from sim.instrument.geometry import overfill_fraction
 from sim.instrument.rng import STREAM_DETECTOR, normal_pair, poisson

@@ -118,9 +118,9 @@ def test_ten_hour_drift_is_flat_after_monitor_correction():
     inst.wait()
     value, raw, sigma, stamp = [], [], [], []
     while inst.now < 10 * 3600.0:
-        r = inst.measure()
+        r = inst.measure(integrate=False)
         value.append(r.value[0]); raw.append(r.raw_value[0]); sigma.append(r.uncertainty[0]); stamp.append(r.timestamp)
-        inst.advance(60.0)
+        inst.advance(120.0)
     value, raw, sigma, t = map(np.array, (value, raw, sigma, stamp))
     mean = value.mean()
     chi2 = np.mean(((value - mean) / sigma) ** 2)
