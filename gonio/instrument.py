@@ -91,8 +91,11 @@ def calibration_factor(reference: ArrayLike, values: ArrayLike, sigmas: ArrayLik
     """Factor k = reference / (inverse-variance mean of the values), and its uncertainty.
 
     ``values`` and ``sigmas`` are ``(N, C)`` readings of the reference; ``reference`` ``(C,)``.
+    Uncertainties are floored at 1e-9 of the largest value, so zero ones give equal weights.
     """
-    v, s = np.atleast_2d(values), np.maximum(np.atleast_2d(sigmas), 1e-300)
+    v = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    floor = 1e-9 * np.max(np.abs(v), axis=0) + 1e-300  # a noise-free instrument reports σ = 0
+    s = np.maximum(np.atleast_2d(sigmas), floor)
     w = 1.0 / s**2
     mean = np.sum(w * v, axis=0) / np.sum(w, axis=0)
     mean_u = 1.0 / np.sqrt(np.sum(w, axis=0))
