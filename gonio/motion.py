@@ -34,7 +34,7 @@ from gonio.errors import PlanError
 from gonio.poses import Pose, as_poses
 from sim.instrument.config import AXES, InstrumentConfig
 from sim.instrument.motion import trapezoid_time
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, njit
 
 Array = NDArray[np.float64]
 
@@ -110,7 +110,7 @@ class MotionModel:
         return float(pair_times(seq[:-1], seq[1:], *self.params).sum())
 
 
-@njit(inline="always", **JIT)
+@njit(**JIT)
 def move_time(p, i, q, j, speed, accel, settle, backlash, comp) -> float:
     """c(p[i], q[j]) (s) between rows of pose arrays ``(·, 4)`` (see the module docstring)."""
     t = 0.0
@@ -126,7 +126,7 @@ def move_time(p, i, q, j, speed, accel, settle, backlash, comp) -> float:
     return t
 
 
-@njit(inline="always", **JIT)
+@njit(**JIT)
 def sym_time(p, i, j, speed, accel, settle, backlash, comp) -> float:
     """s(p[i], p[j]) = min(c(p[i], p[j]), c(p[j], p[i])) (s): the symmetric part."""
     t = move_time(p, i, p, j, speed, accel, settle, backlash, comp)
@@ -135,11 +135,11 @@ def sym_time(p, i, j, speed, accel, settle, backlash, comp) -> float:
     return t
 
 
-@njit(parallel=True, **JIT)
+@njit(**JIT)
 def pair_times(src, dst, speed, accel, settle, backlash, comp):
     """c(src[k], dst[k]) (s) for pose arrays ``(N, 4)``: ``-> (N,)``."""
     out = np.empty(src.shape[0])
-    for k in prange(src.shape[0]):
+    for k in range(src.shape[0]):
         out[k] = move_time(src, k, dst, k, speed, accel, settle, backlash, comp)
     return out
 

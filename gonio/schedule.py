@@ -38,6 +38,11 @@ def _with_start(poses: ArrayLike, model: MotionModel, start: Pose | None) -> Arr
     return np.ascontiguousarray(np.concatenate([first, as_poses(poses)]))
 
 
+def sweep_axis(P: Array, model: MotionModel) -> int:
+    """The axis whose span takes longest to cross: the kernels' pruning axis."""
+    return int(np.argmax((P.max(axis=0) - P.min(axis=0)) / model.speed))
+
+
 def plan_order(poses: ArrayLike) -> Index:
     """The identity permutation, shape (N,)."""
     return np.arange(len(as_poses(poses)))
@@ -105,14 +110,13 @@ def optimize(
         return np.arange(n - 1), 0
     if not (budget_s >= 0.0) or not isinstance(k, int) or k < 1:
         raise PlanError(f"budget_s must be >= 0 s and k an integer >= 1; got {budget_s!r}, {k!r}")
-    deadline = time.perf_counter() + budget_s
-    span = P.max(axis=0) - P.min(axis=0)
-    neigh = tour.neighbours(P, min(k, n - 1), int(np.argmax(span / m.speed)), *m.params)
-    path = tour.nearest_neighbour(P, neigh, *m.params)
+    axis = sweep_axis(P, m)
+    neigh = tour.neighbours(P, min(k, n - 1), axis, *m.params)
+    path = tour.nearest_neighbour(P, neigh, axis, *m.params)
     pos = np.empty_like(path)
     pos[path] = np.arange(n)
     queue, inq, state = path.copy(), np.ones(n, dtype=np.bool_), np.array([0, n], dtype=np.int64)
-    moves = 0
+    moves, deadline = 0, time.perf_counter() + budget_s
     while state[1] > 0 and time.perf_counter() < deadline:
         _, done = tour.improve(P, neigh, path, pos, queue, inq, state, *m.params, 2000)
         moves += int(done)
@@ -123,7 +127,7 @@ def lower_bound(poses: ArrayLike, model: MotionModel | None = None, start: Pose 
     """Minimum-spanning-tree bound (s) on the motion time of any order (module docstring)."""
     m = model or MotionModel.from_config()
     P = _with_start(poses, m, start)
-    weight, _ = tour.mst_weight(P, np.zeros(len(P)), *m.params)
+    weight, _ = tour.mst_weight(P, sweep_axis(P, m), *m.params)
     return float(weight)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from gonio.motion import sym_time
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, njit
 
 EPS = 1e-10
 
@@ -56,7 +56,7 @@ def _insert(d, j, best_d, best_j):
     best_j[m] = j
 
 
-@njit(parallel=True, **JIT)
+@njit(**JIT)
 def neighbours(P, k, axis, speed, accel, settle, backlash, comp):
     """The ``k`` rows nearest each row under s, ascending: ``(n, 4) -> (n, k)`` int64.
 
@@ -67,7 +67,7 @@ def neighbours(P, k, axis, speed, accel, settle, backlash, comp):
     order = np.argsort(P[:, axis])
     x = P[order, axis]
     out = np.empty((n, k), dtype=np.int64)
-    for r in prange(n):
+    for r in range(n):
         i = order[r]
         best_d = np.full(k, np.inf)
         best_j = np.full(k, -1, dtype=np.int64)
@@ -92,15 +92,34 @@ def neighbours(P, k, axis, speed, accel, settle, backlash, comp):
 
 
 @njit(**JIT)
-def nearest_neighbour(P, neigh, speed, accel, settle, backlash, comp):
-    """Greedy path from row 0: always to the nearest unvisited row, ``-> tour (n,)``."""
+def nearest_neighbour(P, neigh, axis, speed, accel, settle, backlash, comp):
+    """Greedy path from row 0: always to the nearest unvisited row, ``-> tour (n,)``.
+
+    The nearest unvisited neighbour list entry is taken when there is one; otherwise an
+    exact sweep along ``axis`` over a linked list of the unvisited rows (sorted by that
+    coordinate) finds the nearest, stopping at the axis-alone bound as in :func:`neighbours`.
+    """
     n = P.shape[0]
+    order = np.argsort(P[:, axis])
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    x = P[order, axis]
+    left = np.arange(n) - 1  # linked list of unvisited ranks; -1 / n end it
+    right = np.arange(n) + 1
     visited = np.zeros(n, dtype=np.bool_)
     tour = np.empty(n, dtype=np.int64)
-    tour[0] = 0
-    visited[0] = True
     cur = 0
-    for step in range(1, n):
+    for step in range(n):
+        tour[step] = cur
+        visited[cur] = True
+        r = rank[cur]
+        lo, hi = left[r], right[r]
+        if lo >= 0:
+            right[lo] = hi
+        if hi < n:
+            left[hi] = lo
+        if step == n - 1:
+            break
         nxt = -1
         for c in neigh[cur]:
             if c >= 0 and not visited[c]:
@@ -108,13 +127,23 @@ def nearest_neighbour(P, neigh, speed, accel, settle, backlash, comp):
                 break
         if nxt < 0:
             best = np.inf
-            for c in range(n):
-                if not visited[c]:
-                    d = sym_time(P, cur, c, speed, accel, settle, backlash, comp)
+            while lo >= 0 or hi < n:
+                reach = _reach(best - settle[axis], speed[axis], accel[axis]) if best < np.inf else np.inf
+                moved = False
+                if lo >= 0 and x[r] - x[lo] <= reach:
+                    d = sym_time(P, cur, order[lo], speed, accel, settle, backlash, comp)
                     if d < best:
-                        best, nxt = d, c
-        tour[step] = nxt
-        visited[nxt] = True
+                        best, nxt = d, order[lo]
+                    lo = left[lo]
+                    moved = True
+                if hi < n and x[hi] - x[r] <= reach:
+                    d = sym_time(P, cur, order[hi], speed, accel, settle, backlash, comp)
+                    if d < best:
+                        best, nxt = d, order[hi]
+                    hi = right[hi]
+                    moved = True
+                if not moved:
+                    break
         cur = nxt
     return tour
 
@@ -291,14 +320,17 @@ def path_length(P, tour, sp, ac, st, bl, comp):
 
 
 @njit(**JIT)
-def mst_weight(P, penalty, sp, ac, st, bl, comp):
-    """Weight and degrees of the minimum spanning tree of all rows under s_ij + π_i + π_j.
+def mst_weight(P, axis, sp, ac, st, bl, comp):
+    """Weight (s) and degrees ``(n,)`` of the minimum spanning tree of all rows under s.
 
-    Dense Prim, O(n²) time and O(n) memory (no distance matrix).  ``penalty`` (n,) are the
-    Held-Karp node penalties π (zeros for the plain tree).  Returns (weight, degree (n,)).
+    Dense Prim, O(n²) time and O(n) memory (no distance matrix).  A row's key is only
+    re-evaluated when its ``axis`` coordinate is within the distance that axis alone can
+    cover in the key's time (T(|Δ|) + settle <= s), which skips most evaluations exactly.
     """
     n = P.shape[0]
+    x = P[:, axis].copy()
     key = np.full(n, np.inf)
+    reach = np.full(n, np.inf)
     parent = np.full(n, -1, dtype=np.int64)
     done = np.zeros(n, dtype=np.bool_)
     degree = np.zeros(n, dtype=np.int64)
@@ -311,16 +343,18 @@ def mst_weight(P, penalty, sp, ac, st, bl, comp):
         if parent[u] >= 0:
             degree[u] += 1
             degree[parent[u]] += 1
-        for v in range(n):
-            if not done[v]:
-                d = sym_time(P, u, v, sp, ac, st, bl, comp) + penalty[u] + penalty[v]
-                if d < key[v]:
-                    key[v] = d
-                    parent[v] = u
         best = np.inf
         nxt = -1
         for v in range(n):
-            if not done[v] and key[v] < best:
+            if done[v]:
+                continue
+            if abs(x[v] - x[u]) <= reach[v]:
+                d = sym_time(P, u, v, sp, ac, st, bl, comp)
+                if d < key[v]:
+                    key[v] = d
+                    parent[v] = u
+                    reach[v] = _reach(d - st[axis], sp[axis], ac[axis])
+            if key[v] < best:
                 best = key[v]
                 nxt = v
         if nxt < 0:

@@ -69,7 +69,7 @@ def test_mst_weight_equals_scipy_and_neighbours_are_exact():
     P = random_poses(120, seed=5)
     c = _full_matrix(P, m)
     s = np.minimum(c, c.T)
-    weight, degree = tour.mst_weight(P, np.zeros(len(P)), *m.params)
+    weight, degree = tour.mst_weight(P, 3, *m.params)
     assert weight == pytest.approx(minimum_spanning_tree(s).sum(), rel=1e-12)
     assert degree.sum() == 2 * (len(P) - 1)
     neigh = tour.neighbours(P, 7, 1, *m.params)
@@ -98,7 +98,7 @@ def test_optimize_returns_a_permutation_no_worse_than_nearest_neighbour(n, seed)
     order, _ = optimize(P, m, k=min(8, n))
     assert sorted(order.tolist()) == list(range(n))
     Q = np.concatenate([np.array([m.home]), P])
-    nn = tour.nearest_neighbour(Q, tour.neighbours(Q, min(8, n), 3, *m.params), *m.params)
+    nn = tour.nearest_neighbour(Q, tour.neighbours(Q, min(8, n), 3, *m.params), 3, *m.params)
     assert tour.path_length(Q, np.concatenate([[0], order + 1]), *m.params) <= tour.path_length(Q, nn, *m.params) + 1e-9
     assert m.path_time(P[order]) >= lower_bound(P, m) - 1e-9
 
