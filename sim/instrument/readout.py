@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 
-
 from sim.instrument.geometry import overfill_fraction
 from sim.instrument.rng import STREAM_DETECTOR, normal_pair, poisson
 from sim.numerics import JIT, njit

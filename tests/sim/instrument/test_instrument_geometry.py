@@ -122,3 +122,17 @@ def test_overfill_starts_where_the_docstring_says():
             ti = ti_deg * DEG
             wi = (math.sin(ti), 0.0, math.cos(ti))
             assert (overfill_fraction(*wi, *wo, rb, rf) == 1.0) == full
+
+
+@settings(max_examples=60, deadline=None)
+@given(ti=st.floats(0, 85), pi=st.floats(0, 360), to=st.floats(0, 85), po=st.floats(0, 360), dt=st.floats(0.1, 4))
+def test_overfill_fraction_is_a_fraction_that_falls_toward_grazing(ti, pi, to, po, dt):
+    def frac(theta_i):
+        t, p, u, q = theta_i * DEG, pi * DEG, to * DEG, po * DEG
+        wi = (math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t))
+        wo = (math.sin(u) * math.cos(q), math.sin(u) * math.sin(q), math.cos(u))
+        return overfill_fraction(*wi, *wo, 2e-3, 10e-3)
+
+    a, b = frac(ti), frac(min(ti + dt, 89.0))
+    assert 0.0 < a <= 1.0 and 0.0 < b <= 1.0
+    assert b <= a + 1e-12

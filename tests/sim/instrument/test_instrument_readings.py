@@ -197,3 +197,17 @@ def test_clock_advances_by_modelled_times():
     t1 = inst.now
     inst.monitor()
     assert inst.now - t1 == pytest.approx(STEADY.source.monitor_integration)
+
+
+def test_batch_with_an_armed_fault_runs_step_by_step():
+    poses = np.array([[30, 0, 40, 180], [50, 0, 20, 180], [30, 0, 40, 180]], dtype=float) * DEG
+    inst = ready(Lambertian(0.5), STEADY, seed=3)
+    inst.inject_limit_hit("light_theta", 0.5)
+    batch = inst.measure_batch(poses)
+    assert len(batch) == 3 and "limit" in inst.warnings()
+    assert batch.pose[0, 0] < 30 * DEG  # the first move stopped halfway on the switch
+    assert batch.pose[1, 0] == pytest.approx(50 * DEG, abs=1e-3)
+    inst = ready(Lambertian(0.5), STEADY, seed=3)
+    inst.inject_stall("detector_theta", 0.3)
+    with pytest.raises(NotHomedError, match="detector_theta"):
+        inst.measure_batch(poses)
