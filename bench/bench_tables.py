@@ -10,7 +10,8 @@ Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
 2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
    GGX gold BRDF (smooth data, as measured tables are), and the compression ratio.
 
-Wall-clock timings on a shared machine vary; ratios within one run are the robust figure.
+Query throughput is measured in CPU time of the one thread (robust on a shared machine);
+store figures are wall time.  Ratios within one run are the most robust figure.
 """
 
 from __future__ import annotations
@@ -30,13 +31,17 @@ from sim.fresnel import Fresnel
 from tables.interpolate import interpolate_flat, pack_axes, set_threads
 
 
-def best_of(fn, repeat: int = 3) -> float:
-    """Smallest wall time of ``repeat`` calls (seconds)."""
+def best_of(fn, repeat: int = 3, clock=time.process_time) -> float:
+    """Smallest time of ``repeat`` calls (seconds) on ``clock``.
+
+    Single-threaded comparisons use CPU time (``time.process_time``): on a shared machine it
+    excludes the time the process waits for a core, which wall time does not.
+    """
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times)
 
 
@@ -67,14 +72,14 @@ def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
         if method == "linear":
             assert np.max(np.abs(ref - mine)) < 1e-12, "kernel disagrees with RegularGridInterpolator"
     for method in ("nearest", "linear"):
-        print(f"  {method:8s} ours {ours[method]:7.2f} Mq/s ({threads} thread)   "
+        print(f"  {method:8s} ours {ours[method]:7.2f} Mq/s ({threads} thread, CPU time)   "
               f"scipy RGI {rgi[method]:6.3f} Mq/s   ratio {ours[method] / rgi[method]:6.1f}x")
     table = tables.Table(param, values)
     wi, wo = param.directions(q[: n // 4])
     ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
     wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
     table.eval(wi[:100], wo[:100])
-    t = best_of(lambda: table.eval(wi, wo), repeat=2)
+    t = best_of(lambda: table.eval(wi, wo), repeat=2, clock=time.perf_counter)
     print(f"  Table.eval from directions (linear, half/diff mapping included, all threads): "
           f"{wi.shape[0] / t / 1e6:.2f} Mq/s")
 
@@ -87,10 +92,10 @@ def bench_filters(rng) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in sorted(tables.FILTERS):
             path = os.path.join(tmp, f"{name}.h5")
-            t_write = best_of(lambda: tables.save(path, table, filter=name), repeat=2)
+            t_write = best_of(lambda: tables.save(path, table, filter=name), repeat=2, clock=time.perf_counter)
             with h5py.File(path, "r") as f:
                 stored = f["tables/table/values"].id.get_storage_size()
-                t_read = best_of(lambda: f["tables/table/values"][...], repeat=2)
+                t_read = best_of(lambda: f["tables/table/values"][...], repeat=2, clock=time.perf_counter)
             print(f"  {name:6s} write {raw / t_write / 1e6:7.1f} MB/s   read {raw / t_read / 1e6:7.1f} MB/s   "
                   f"ratio {raw / stored:5.2f}")
 

@@ -36,13 +36,11 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.numerics import JIT, njit, prange
+from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _locate_many
 from tables.errors import GridError
 from tables.param import Axis
 
 METHODS = ("nearest", "linear", "cubic")
-#: Queries per block of the parallel kernel (scratch stays in L1).
-BLOCK = 256
 #: Largest number of dimensions handled by the compiled kernels.
 MAX_DIM = 8
 
@@ -78,57 +76,6 @@ def pack_axes(axes: tuple[Axis, ...]) -> GridArrays:
     )
 
 
-@njit(inline="always", **JIT)
-def _interval(nodes, n, lo, inv_step, uniform, x):
-    """Index i with nodes[i] <= x < nodes[i+1] for nodes[0] <= x <= nodes[-1], i in [0, n-2]."""
-    if uniform:
-        i = int(math.floor((x - lo) * inv_step))
-    else:
-        a, b = 0, n - 1
-        while b - a > 1:
-            m = (a + b) >> 1
-            if nodes[m] <= x:
-                a = m
-            else:
-                b = m
-        i = a
-    return min(max(i, 0), n - 2)
-
-
-@njit(inline="always", **JIT)
-def locate(nodes, n, lo, inv_step, uniform, period, x):
-    """Bracketing nodes (i0, i1) and weight t of i1 for grid coordinate x on one axis.
-
-    Returns t = NaN for a NaN x (or an infinite x on a periodic axis).
-    """
-    if not (x == x) or (period > 0.0 and not math.isfinite(x)):
-        return 0, 0, math.nan
-    if n == 1:
-        return 0, 0, 0.0
-    if period > 0.0:
-        xw = lo + (x - lo) - period * math.floor((x - lo) / period)
-        last = nodes[n - 1]
-        if xw >= last:
-            t = (xw - last) / (lo + period - last)
-            return n - 1, 0, min(max(t, 0.0), 1.0)
-        i = _interval(nodes, n, lo, inv_step, uniform, xw)
-        return i, i + 1, min(max((xw - nodes[i]) / (nodes[i + 1] - nodes[i]), 0.0), 1.0)
-    if x <= lo:
-        return 0, 1, 0.0
-    if x >= nodes[n - 1]:
-        return n - 2, n - 1, 1.0
-    i = _interval(nodes, n, lo, inv_step, uniform, x)
-    return i, i + 1, (x - nodes[i]) / (nodes[i + 1] - nodes[i])
-
-
-@njit(**JIT)
-def _locate_many(nodes, lo, inv_step, uniform, period, xs, i0, i1, t):
-    """:func:`locate` over a 1-D array xs, writing i0, i1, t (each shaped like xs)."""
-    n = nodes.shape[0]
-    for r in range(xs.shape[0]):
-        i0[r], i1[r], t[r] = locate(nodes, n, lo, inv_step, uniform, period, xs[r])
-
-
 def locate_axis(axis: Axis, x: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Bracketing node indices (i0, i1) and weight t of i1 for grid coordinates x on one axis.
 
@@ -152,172 +99,6 @@ def locate_axis(axis: Axis, x: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np
     return i0, i1, t
 
 
-@njit(inline="always", **JIT)
-def _axis(x, lo, inv_step, n, period, uniform, nodes, o):
-    """(i0, i1, t) of grid coordinate x on the axis whose nodes are nodes[o:o+n] (see locate)."""
-    if not (x == x) or (period > 0.0 and not math.isfinite(x)):
-        return 0, 0, math.nan
-    if n == 1:
-        return 0, 0, 0.0
-    if period > 0.0:
-        x = lo + (x - lo) - period * math.floor((x - lo) / period)
-        last = nodes[o + n - 1]
-        if x >= last:
-            return n - 1, 0, min(max((x - last) / (lo + period - last), 0.0), 1.0)
-    elif x <= lo:
-        return 0, 1, 0.0
-    elif x >= nodes[o + n - 1]:
-        return n - 2, n - 1, 1.0
-    if uniform:
-        i = min(max(int((x - lo) * inv_step), 0), n - 2)
-        if x < nodes[o + i] and i > 0:  # rounding put x one cell too high
-            i -= 1
-        elif x >= nodes[o + i + 1] and i < n - 2:  # ... or one too low
-            i += 1
-        x0 = nodes[o + i]
-        return i, i + 1, min(max((x - x0) / (nodes[o + i + 1] - x0), 0.0), 1.0)
-    a, b = 0, n - 1
-    while b - a > 1:
-        m = (a + b) >> 1
-        if nodes[o + m] <= x:
-            a = m
-        else:
-            b = m
-    return a, a + 1, (x - nodes[o + a]) / (nodes[o + a + 1] - nodes[o + a])
-
-
-@njit(inline="always", **JIT)
-def _corners(coords, r, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest, delta, tt, j):
-    """Base cell of row r; per axis d the offset delta[d, j] to the upper neighbour and weight tt[d, j].
-
-    Returns -1 for a row with a NaN coordinate (or ±inf on a periodic axis).
-    """
-    base = 0
-    for d in range(coords.shape[1]):
-        a, b, t = _axis(coords[r, d], lo[d], inv_step[d], size[d], period[d], uniform[d], nodes, offset[d])
-        if not (t == t):
-            return -1
-        if nearest and t > 0.5:
-            a = b
-        base += a * stride[d]
-        delta[d, j] = (b - a) * stride[d]
-        tt[d, j] = 0.0 if nearest else t
-    return base
-
-
-@njit(parallel=True, **JIT)
-def _cell_keys(coords, lo, inv_step, size, period, stride, shift, keys):
-    """keys[r] ≈ (base cell of row r) >> shift, from the uniform-step estimate of each index.
-
-    Only used to order the queries, so an approximate cell (non-uniform axes, NaN) is fine.
-    """
-    m_rows, ndim = coords.shape
-    for r in prange(m_rows):
-        base = 0
-        for d in range(ndim):
-            u = (coords[r, d] - lo[d]) * inv_step[d]
-            if period[d] > 0.0:
-                n_eff = period[d] * inv_step[d]
-                u -= n_eff * math.floor(u / n_eff)
-            i = int(min(max(u, 0.0), size[d] - 1.0)) if u == u else 0
-            base += i * stride[d]
-        keys[r] = base >> shift
-
-
-@njit(**JIT)
-def _counting_order(keys, n_keys, order):
-    """Stable counting sort: order lists rows by ascending key (O(M + n_keys))."""
-    start = np.zeros(n_keys + 1, dtype=np.int64)
-    for r in range(keys.shape[0]):
-        start[keys[r] + 1] += 1
-    for k in range(n_keys):
-        start[k + 1] += start[k]
-    for r in range(keys.shape[0]):
-        k = keys[r]
-        order[start[k]] = r
-        start[k] += 1
-
-
-@njit(parallel=True, **JIT)
-def _kernel(coords, order, use_order, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes,
-            offset, stride, nearest, out, sink):
-    """Interpolate rows of coords (M, D) into out (M, C) (module docstring rules).
-
-    Rows are visited in ``order`` when ``use_order`` (sorted by cell, so that consecutive
-    queries touch nearby memory); results always land in their own row of ``out``.  Each
-    block first locates all its rows, then gathers their corners.
-    """
-    m_rows, ndim = coords.shape
-    channels = values.shape[1]
-    n_corners = 1 << ndim
-    n_blocks = (m_rows + BLOCK - 1) // BLOCK
-    for blk in prange(n_blocks):
-        start = blk * BLOCK
-        stop = min(start + BLOCK, m_rows)
-        rows = np.empty(BLOCK, dtype=np.int64)
-        res = np.empty((BLOCK, channels), dtype=np.float64)
-        bases = np.empty(BLOCK, dtype=np.int64)
-        delta = np.empty((ndim, BLOCK), dtype=np.int64)
-        tt = np.empty((ndim, BLOCK), dtype=np.float64)
-        touched = 0.0
-        for j in range(stop - start):  # touch the rows' coordinates first (independent loads)
-            r = order[start + j] if use_order else start + j
-            rows[j] = r
-            touched += coords[r, 0]
-        for j in range(stop - start):
-            r = rows[j]
-            base = _corners(coords, r, lo, inv_step, size, period, uniform, nodes, offset, stride,
-                            nearest, delta, tt, j)
-            bases[j] = base
-            if base >= 0:  # touch every corner now: independent loads overlap (a software prefetch)
-                for corner in range(0, 1 if nearest else n_corners):
-                    idx = base
-                    for d in range(ndim):
-                        if (corner >> d) & 1:
-                            idx += delta[d, j]
-                    touched += values[idx, 0]
-        sink[blk] = touched
-        for j in range(stop - start):
-            base = bases[j]
-            if base < 0:
-                for c in range(channels):
-                    res[j, c] = math.nan
-                continue
-            if nearest:
-                ok = (not has_mask) or mask[base]
-                for c in range(channels):
-                    res[j, c] = values[base, c] if ok else math.nan
-                continue
-            for c in range(channels):
-                res[j, c] = 0.0
-            wsum = 0.0
-            for corner in range(n_corners):
-                w = 1.0
-                idx = base
-                for d in range(ndim):
-                    if (corner >> d) & 1:
-                        w *= tt[d, j]
-                        idx += delta[d, j]
-                    else:
-                        w *= 1.0 - tt[d, j]
-                if w == 0.0 or (has_mask and not mask[idx]):
-                    continue
-                wsum += w
-                for c in range(channels):
-                    res[j, c] += w * values[idx, c]
-            if has_mask:
-                if wsum > 0.0:
-                    for c in range(channels):
-                        res[j, c] /= wsum
-                else:
-                    for c in range(channels):
-                        res[j, c] = math.nan
-        for j in range(stop - start):  # scatter back to the callers' row order
-            r = rows[j]
-            for c in range(channels):
-                out[r, c] = res[j, c]
-
-
 #: Tables larger than this (bytes) get their queries sorted by cell first.
 SORT_BYTES = 4 << 20
 #: Bytes of table per sorting bucket: small, so that the 2^D corner regions a bucket touches
@@ -325,13 +106,13 @@ SORT_BYTES = 4 << 20
 BUCKET_BYTES = 16 << 10
 
 
-def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> NDArray[np.int64] | None:
-    """Row order that visits queries cell by cell (a counting sort on coarse cell buckets).
+def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDArray, NDArray] | None:
+    """Visiting order of the queries, cell bucket by bucket, and the coordinates in that order.
 
     Random queries on a table larger than the caches are bound by memory latency; visiting
-    them bucket by bucket turns most corner fetches into cache hits (the kernel then reads
-    the coordinates and writes the results through this order, in tight loops).  Returns
-    None when the table is small or there are few queries (no reordering needed).
+    them bucket by bucket turns most corner fetches into cache hits; the kernel reads the
+    sorted coordinates sequentially and scatters each result to its row.  Returns None
+    when the table is small or there are few queries (no reordering needed).
     """
     if values.nbytes <= SORT_BYTES or coords.shape[0] < 4 * BLOCK:
         return None
@@ -340,8 +121,9 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> NDArray[n
     keys = np.empty(coords.shape[0], dtype=np.int64)
     _cell_keys(coords, grid.lo, grid.inv_step, grid.size, grid.period, grid.stride, shift, keys)
     order = np.empty(coords.shape[0], dtype=np.int64)
-    _counting_order(keys, (values.shape[0] >> shift) + 1, order)
-    return order
+    sorted_coords = np.empty_like(coords)
+    _counting_order(keys, (values.shape[0] >> shift) + 1, coords, order, sorted_coords)
+    return order, sorted_coords
 
 
 def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, coords: NDArray,
@@ -358,13 +140,13 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
         out = np.empty((coords.shape[0], values.shape[1]), dtype=np.float64)
     has_mask = mask is not None
     m = mask if has_mask else np.ones(1, dtype=np.bool_)
-    order = query_order(grid, values, coords)
-    use_order = order is not None
-    if order is None:
-        order = np.zeros(1, dtype=np.int64)
-    sink = np.empty((coords.shape[0] + BLOCK - 1) // BLOCK)
+    sorted_ = query_order(grid, values, coords)
+    use_order = sorted_ is not None
+    order = np.zeros(1, dtype=np.int64)
+    if use_order:
+        order, coords = sorted_
     _kernel(coords, order, use_order, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
-            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", out, sink)
+            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", out)
     return out
 
 
