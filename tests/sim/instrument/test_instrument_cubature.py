@@ -174,3 +174,13 @@ def test_cap_intersection_small_angle_branch_is_continuous():
     lens = cap_intersection(4.99999e-4, 5e-4, d)  # r1 + r2 < 1e-3: planar lens
     sphere = cap_intersection(5.00001e-4, 5e-4, d)  # spherical formula
     np.testing.assert_allclose(lens, sphere, rtol=2e-4)
+
+
+def test_sample_tilt_moves_the_specular_peak_by_twice_the_tilt():
+    tilt = 0.3 * DEG
+    cfg = InstrumentConfig.ideal(sample_tilt=tilt, sample_tilt_azimuth=0.0)  # normal tilted toward the light
+    scan = np.arange(28.5, 30.5, 0.02)
+    poses = np.column_stack([np.full(scan.size, 30.0), np.zeros(scan.size), scan, np.full(scan.size, 180.0)]) * DEG
+    values = ready(Mirror(), cfg).measure_batch(poses).value[:, 0]
+    peak = np.sum(scan * values) / np.sum(values)
+    assert peak == pytest.approx(30.0 - 2 * 0.3, abs=0.01)
