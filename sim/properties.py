@@ -22,7 +22,9 @@ beyond):
   largest, started from a uniform partition with extra breakpoints graded toward φi ± π/2 at
   grazing incidence (where θmax(φ) changes over a width ~cotθi).  Integrated over θ, a lobe
   that is narrow along one tangent axis is a Lorentzian in φ of width ~ the anisotropy
-  ratio, which the adaptive subdivision resolves.
+  ratio, which the adaptive subdivision resolves; for the microfacet and Ashikhmin-Shirley
+  lobes with known widths (ax, ay) the azimuth is first mapped by tanφ = (ay/ax) tanβ, which
+  makes that Lorentzian flat in β (the elliptic stretch of slope space, Heitz 2014 Sec. 5).
 
 A :class:`~sim.brdf.mix.Mix` is integrated component by component (the albedo is linear);
 a delta model (``is_delta``) returns its reflectance ``brdf.reflectance(wi)`` (Fresnel).
@@ -136,6 +138,28 @@ def _evaluate(brdf: BRDF, wi: Array, wo: Array) -> Array:
     return out.reshape(wo.shape[:-1] + (brdf.channels,))
 
 
+def _lobe_stretch(brdf: BRDF) -> tuple[float, float] | None:
+    """Lobe widths (ax, ay) along the tangent axes of an anisotropic h-space lobe, or None.
+
+    Microfacet distributions give αx, αy (Blinn and Ashikhmin-Shirley exponents e the
+    equivalent sqrt(2/(e+2)), Walter 2007 Sec. 5.2).  Used to integrate in β with
+    tanφ = (ay/ax) tanβ, which turns the Lorentzian-in-φ of a narrow lobe into a flat function.
+    """
+    from sim.brdf.ashikhmin import AshikhminShirley
+    from sim.brdf.microfacet import BLINN, Microfacet
+
+    if isinstance(brdf, Microfacet):
+        d = brdf.distribution
+        px, py, blinn = d.px, d.py, d.kind == BLINN
+    elif isinstance(brdf, AshikhminShirley):
+        px, py, blinn = brdf.nu, brdf.nv, True
+    else:
+        return None
+    if blinn:
+        px, py = math.sqrt(2.0 / (px + 2.0)), math.sqrt(2.0 / (py + 2.0))
+    return None if px == py else (px, py)
+
+
 def _theta_integral(brdf: BRDF, wi: Array, phi: Array, peaks: list[tuple[float, float]]) -> Array:
     """∫_0^θmax(φ) f(wi, wo) wo_z 4 (wi·h) sinθ dθ for each azimuth φ of h: (N,) -> (N, C)."""
     sin_i, cos_i = math.hypot(wi[0], wi[1]), float(wi[2])
@@ -182,12 +206,23 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
     """Albedo of a non-delta, non-mix model for one unit incidence above the horizon: (C,)."""
     peaks = _peak_half_vectors(brdf, wi)
     b = _initial_phi_breaks(wi, peaks, 16)
+    stretch = _lobe_stretch(brdf)
+    if stretch is not None:  # breakpoints in β, tanβ = (ax/ay) tanφ, over one period
+        ax, ay = stretch
+        b = np.arctan2(ax * np.sin(b), ay * np.cos(b))
+        b = np.unique(np.concatenate([b[0] + np.mod(b - b[0], 2.0 * math.pi), [b[0] + 2.0 * math.pi]]))
     lo, hi = b[:-1], b[1:]
     done = np.zeros(brdf.channels)
     for _ in range(MAX_ROUNDS):
         mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         nodes = (mid[:, None] + half[:, None] * GK_NODES).reshape(-1)
-        values = _theta_integral(brdf, wi, nodes, peaks).reshape(lo.size, 15, -1)
+        if stretch is None:
+            values = _theta_integral(brdf, wi, nodes, peaks)
+        else:
+            c2, s2 = np.cos(nodes) ** 2, np.sin(nodes) ** 2
+            phi = np.arctan2(ay * np.sin(nodes), ax * np.cos(nodes))
+            values = _theta_integral(brdf, wi, phi, peaks) * (ax * ay / (ax * ax * c2 + ay * ay * s2))[:, None]
+        values = values.reshape(lo.size, 15, -1)
         kron = half[:, None] * np.einsum("k,pkc->pc", GK_WEIGHTS, values)
         gauss = half[:, None] * np.einsum("k,pkc->pc", G_WEIGHTS, values)
         err = np.abs(kron - gauss)

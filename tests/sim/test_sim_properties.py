@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from sim.brdf import BRDF, Distribution, Lafortune, Lambertian, Microfacet, Mirror, Mix, Phong, SmoothGlass
+from sim.brdf import BRDF, AshikhminShirley, Distribution, Lafortune, Lambertian, Microfacet, Mirror, Mix, Phong, SmoothGlass
 from sim.errors import DirectionError, ParameterError
 from sim.fresnel import Fresnel
 from sim.properties import (
@@ -125,6 +125,31 @@ def test_anisotropic_ggx_normal_incidence_against_stretched_slope_reference(ax, 
     ref = ggx_normal_incidence_reference(ax, ay)
     got = albedo(ggx(ax, ay), [0.0, 0.0, 1.0])[0]
     assert got == pytest.approx(ref, abs=2e-7)
+
+
+class _Opaque(BRDF):
+    """Delegates to a model but hides its type, so albedo() gets no lobe-width hint and must
+    resolve the anisotropy by adaptive φ subdivision alone."""
+
+    def __init__(self, inner: BRDF) -> None:
+        self.inner, self.channels = inner, inner.channels
+
+    def _eval_rows(self, wi, wo, out):
+        self.inner._eval_rows(wi, wo, out)
+
+
+@pytest.mark.parametrize("ax, ay", [(5e-4, 0.5), (1e-6, 1e-3), (0.4, 4e-4)])
+def test_anisotropy_without_hint_by_adaptive_azimuth(ax, ay):
+    ref = ggx_normal_incidence_reference(ax, ay)
+    assert albedo(_Opaque(ggx(ax, ay)), [0.0, 0.0, 1.0])[0] == pytest.approx(ref, abs=2e-7)
+    wi = direction(60.0, 20.0)
+    assert albedo(_Opaque(ggx(ax, ay)), wi)[0] == pytest.approx(albedo(ggx(ax, ay), wi)[0], rel=1e-6)
+
+
+def test_ashikhmin_anisotropic_hint_agrees_with_plain_adaptive():
+    model = AshikhminShirley(0.2, 0.8, 10.0, 1e4)
+    wi = np.stack([direction(0.0), direction(60.0, 20.0)])
+    np.testing.assert_allclose(albedo(model, wi), albedo(_Opaque(model), wi), rtol=1e-6)
 
 
 def test_anisotropic_ggx_oblique_against_scipy():
