@@ -229,6 +229,15 @@ def _progress(enabled: bool, total: int | None, stream: TextIO) -> Any:
     return tqdm(total=total, unit="reading", file=stream, dynamic_ncols=True, mininterval=0.5)
 
 
+def operator_exchange(reference: bool) -> None:
+    """The sample changer of a real instrument: the operator, asked on the terminal."""
+    what = "the reference standard" if reference else "the sample"
+    if not sys.stdin or not sys.stdin.isatty():
+        raise CampaignError(f"calibration needs {what} mounted by an operator (no terminal); "
+                            "set [calibration] reference = \"none\" to skip it")
+    input(f"Mount {what} and press Enter to continue... ")
+
+
 @contextmanager
 def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any]]:
     """The instrument (embedded mock or real ports), the reference's f_r and the sample changer."""
@@ -237,7 +246,7 @@ def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any
     ref = campaign.spec.get("calibration", {}).get("reference_fr") or None
     if not campaign.uses_mock:
         with Gonioreflectometer.connect(inst["ports"], **options) as gonio:
-            yield gonio, (np.asarray(ref) if ref else np.ones(1)), None
+            yield gonio, (np.asarray(ref) if ref else np.ones(1)), operator_exchange
         return
     from gonio.mockrig import start_mock
 
@@ -324,4 +333,5 @@ def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, r
         export_preview(path, table)
 
 
-__all__ = ["Summary", "Paused", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session"]
+__all__ = ["Summary", "Paused", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session",
+           "operator_exchange", "compact"]

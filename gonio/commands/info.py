@@ -14,17 +14,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _log_lines(path: str) -> list[str]:
+    """Log summary lines; the file is read without HDF5's lock, so a running campaign is not disturbed."""
     import h5py
     import numpy as np
 
-    from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, CampaignReader
+    from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, verified_prefix
 
-    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+    with h5py.File(path, "r", libver="latest", swmr=True, locking=False) as f:
         if LOG not in f:
             return ["log             none (a table file)"]
         spec = json.loads(f["campaign"].attrs.get("spec_json", "{}"))
-    with CampaignReader(path) as reader:
-        rows = reader.readings()
+        channels = int(f["campaign"].attrs.get("channels", 0))
+        rows = f[LOG][...]
+    rows = rows[:verified_prefix(rows)]
     cal = (rows["flags"] & FLAG_CALIBRATION) != 0
     count = lambda bit: int(np.count_nonzero(rows["flags"][~cal] & bit))  # noqa: E731
     t = float(rows["t_instrument"][-1]) if len(rows) else 0.0
@@ -32,7 +34,7 @@ def _log_lines(path: str) -> list[str]:
     return [
         f"campaign        {spec.get('name') or '(unnamed)'}: {plan.get('kind', '?')} plan, seed {spec.get('seed')}",
         f"log             {int(np.count_nonzero(~cal))} readings + {int(np.count_nonzero(cal))} calibration, "
-        f"{reader.channels} channel(s)",
+        f"{channels} channel(s)",
         f"flags           blind {count(FLAG_BLIND)}, saturated {count(FLAG_SATURATED)}, retried {count(FLAG_RETRIED)}",
         f"instrument time {t:.1f} s (to the last reading's start)",
     ]

@@ -45,7 +45,7 @@ def pick_table(path: str, name: str | None):
         raise UsageError(f"{path} holds no table (run or resume the campaign to grid one)")
     if name is None:
         return next(iter(found.values()))
-    if name not in found:
+    if name not in list(found):
         raise UsageError(f"no table {name!r} in {path}; it holds {sorted(found)}")
     return found[name]
 

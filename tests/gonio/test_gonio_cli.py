@@ -1,0 +1,130 @@
+"""The ``gonio`` command line: help, exit statuses, the demo, run/info/query/export, examples."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import runpy
+import shutil
+import sys
+
+import numpy as np
+import pytest
+
+from gonio.cli import COMMAND_MODULES, main
+from gonio_campaign_helpers import watchdog  # noqa: F401
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.mark.parametrize("command", ["demo", "run", "info", "query", "export"])
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    assert f"usage: gonio {command}" in capsys.readouterr().out
+
+
+def test_commands_are_registered(capsys):
+    assert {"demo", "run", "info", "query", "export"} <= set(COMMAND_MODULES)
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert all(name in out for name in ("demo", "run", "info", "query", "export"))
+
+
+def test_demo_writes_table_preview_and_summary(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--size", "3", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    for word in ("readings", "blind skipped", "instrument time", "wall time", "file size", "error vs truth"):
+        assert word in out
+    assert (tmp_path / "demo.h5").stat().st_size > 0
+    from tables.exr import read_exr
+
+    channels, attrs = read_exr(tmp_path / "demo_preview.exr")
+    assert attrs["kind"] == "preview" and all(np.all(np.isfinite(v)) for v in channels.values())
+    assert main(["demo", "--out", str(tmp_path), "--size", "1"]) == 2
+
+
+def test_run_info_query_export_on_an_example(tmp_path, capsys):
+    toml = tmp_path / "grid_reduced.toml"
+    shutil.copy(EXAMPLES / "grid_reduced.toml", toml)
+    assert main(["run", str(toml), "--no-progress"]) == 0
+    h5 = tmp_path / "grid_reduced.h5"
+    assert "readings" in capsys.readouterr().out
+    assert main(["run", str(toml), "--no-progress"]) == 1  # exists: needs --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main(["info", str(h5)]) == 0
+    info = capsys.readouterr().out
+    assert "spherical4" in info and "readings" in info
+    assert main(["query", str(h5), "--wi-deg", "33.75,0", "--wo-deg", "33.75,180"]) == 0
+    value = float(capsys.readouterr().out.split(":")[1].split()[0])
+    from gonio.campaign_file import load_campaign
+    from sim.geometry import spherical_to_cartesian
+
+    truth = load_campaign(toml).sample.eval(spherical_to_cartesian(np.radians(33.75), 0.0),
+                                            spherical_to_cartesian(np.radians(33.75), np.pi))[0]
+    assert value == pytest.approx(truth, rel=0.02)
+    assert main(["export", str(h5), str(tmp_path / "p.exr")]) == 0
+    assert main(["export", str(h5), str(tmp_path / "h.exr"), "--kind", "hemisphere", "--wi-deg", "20,0"]) == 0
+    assert (tmp_path / "p.exr").exists() and (tmp_path / "h.exr").exists()
+    assert main(["query", str(h5), "--wi-deg", "95,0", "--wo-deg", "0,0"]) == 2
+    assert main(["query", str(h5), "--wi-deg", "10,0", "--wo-deg", "0,0", "--table", "nope"]) == 2
+    assert main(["info", str(tmp_path / "missing.h5")]) == 1
+    assert main(["run", str(toml), "--resume", "--no-progress"]) == 0  # everything replayed, re-gridded
+    assert "replayed from the log" in capsys.readouterr().out
+
+
+BAD = """
+seed = -1
+[sample]
+model = "microfacet"
+distribution = "ggx"
+alpha = -0.5
+[plan]
+kind = "half_diff"
+n_theta_h = 0
+n_phi_d = "many"
+colour = "red"
+[detector]
+integration_time_s = -1.0
+gain_range = "maximum"
+[instrument.mock]
+faults = { motion = { drop = 2.0 }, toaster = { drop = 0.1 } }
+[output]
+param = "halfdiff3"
+shape = [4, 4]
+"""
+
+
+def test_bad_campaign_file_lists_every_problem_exits_2_writes_nothing(tmp_path, capsys):
+    toml = tmp_path / "bad.toml"
+    toml.write_text(BAD)
+    before = sorted(os.listdir(tmp_path))
+    assert main(["run", str(toml)]) == 2
+    err = capsys.readouterr().err
+    assert "campaign.sample: alpha must lie in" in err
+    for path in ("campaign.seed", "campaign.plan.n_theta_h", "campaign.plan.n_phi_d",
+                 "campaign.plan.colour", "campaign.detector.integration_time_s", "campaign.detector.gain_range",
+                 "campaign.instrument.mock.faults.motion", "campaign.instrument.mock.faults.toaster",
+                 "campaign.output.file", "campaign.output.shape"):
+        assert path in err, f"{path} not reported:\n{err}"
+    assert sorted(os.listdir(tmp_path)) == before
+    toml.write_text("[plan\nkind=")
+    assert main(["run", str(toml)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "absent.toml")]) == 2
+
+
+@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.name)
+def test_every_example_campaign_passes_the_schema(path, capsys):
+    assert main(["run", "--check", str(path)]) == 0
+
+
+def test_example_api_script_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["run_campaign.py", str(tmp_path)])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(EXAMPLES / "run_campaign.py"), run_name="__main__")
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "error vs truth" in out and "f_r at the 30/30 mirror pose" in out
