@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from numbers import Real
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -92,7 +93,7 @@ class VirtualInstrument:
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` >= 0 seconds of instrument time pass."""
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt >= 0.0):
+        if isinstance(dt, bool) or not (isinstance(dt, Real) and math.isfinite(dt) and dt >= 0.0):
             raise TimeValueError("dt", dt, "finite and >= 0")
         self._now += float(dt)
 
@@ -167,7 +168,7 @@ class VirtualInstrument:
         self._stages.faulted.add(self._axis_index(axis))
 
     def _arm(self, axis: str, kind: str, fraction: float) -> None:
-        if not (isinstance(fraction, (int, float)) and 0.0 <= fraction < 1.0):
+        if isinstance(fraction, bool) or not (isinstance(fraction, Real) and 0.0 <= fraction < 1.0):
             raise ParameterError(f"fraction must lie in [0, 1); got {fraction!r}")
         self._stages.armed[self._axis_index(axis)] = (kind, float(fraction))
 
@@ -209,7 +210,7 @@ class VirtualInstrument:
 
     def set_integration_time(self, seconds: float) -> None:
         """Set the detector integration time (s), within 1e-5 .. 100 s."""
-        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and 1e-5 <= seconds <= 100.0):
+        if isinstance(seconds, bool) or not (isinstance(seconds, Real) and math.isfinite(seconds) and 1e-5 <= seconds <= 100.0):
             raise TimeValueError("integration_time", seconds, "in [1e-05, 100]")
         self._integration = float(seconds)
 
@@ -265,6 +266,8 @@ class VirtualInstrument:
         all channels are returned).  Every pose is validated before anything moves.
         """
         targets = np.ascontiguousarray(as_poses(poses).reshape(-1, 4))
+        if targets.shape[0] == 0:
+            raise ParameterError("measure_batch needs at least one pose; got an empty array")
         self._require_homed("measure")
         self._stages.check_targets(targets, np.ones(4, dtype=bool), self._now)
         require_reachable(targets, self.config)
