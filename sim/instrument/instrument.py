@@ -249,8 +249,9 @@ class VirtualInstrument:
     def measure(self, integrate: bool = True) -> Reading:
         """Take one reading at the current stage positions (see :class:`Reading`).
 
-        ``integrate=False`` skips the cone cubature (centre point only).  A reading while
-        an axis moves or settles is flagged "unstable".
+        ``integrate=False`` skips the cone cubature (centre point only; delta samples are
+        always measured by their beam/aperture overlap).  A reading while an axis moves or
+        settles, or while the lamp warms up, is flagged "unstable".
         """
         self._require_homed("measure")
         load = self._stages.load_at(self._now)[None, :]
