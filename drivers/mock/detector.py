@@ -16,6 +16,8 @@ from drivers.protocol import Request, format_float
 
 #: Longest integration time accepted (s).
 MAX_INTEGRATION_S = 100.0
+#: Order of the fields of a reading after ``N`` (docs/protocol.md, "Detector").
+READING_KEYS = ("R", "F", "V", "U", "P", "T")
 #: Readings kept in :attr:`DetectorFirmware.truth`.
 MAX_TRUTH = 100_000
 
@@ -120,18 +122,10 @@ class DetectorFirmware(Firmware):
             raise Reject("BUSY")
 
     def _encode(self, reading: Any, saturate: bool) -> tuple[str, ...]:
-        values, sigmas = simapi.reading_values(reading)
-        flags = simapi.reading_flags(reading)
-        ranges = simapi.reading_ranges(reading)
-        if saturate:
-            values = simapi.saturated_values(self.instrument, reading)
-            flags = sorted(set(flags) | {"OVER"})
-        return (
-            f"N={self.count}",
-            "R=" + ",".join(str(r) for r in ranges),
-            f"F={','.join(flags) or '-'}",
-            "V=" + ",".join(format_float(v) for v in values),
-            "U=" + ",".join(format_float(u) for u in sigmas),
-            "P=" + ",".join(format_float(p) for p in simapi.reading_pose(reading)),
-            f"T={format_float(simapi.reading_time(self.instrument, reading))}",
-        )
+        fields = simapi.unpack_reading(self.instrument, reading, saturate)
+        text = {
+            "R": ",".join(str(r) for r in fields["R"]),
+            "F": ",".join(fields["F"]) or "-",
+            **{key: ",".join(format_float(x) for x in fields[key]) for key in ("V", "U", "P", "T")},
+        }
+        return (f"N={self.count}", *(f"{key}={text[key]}" for key in READING_KEYS))

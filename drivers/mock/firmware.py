@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from drivers.errors import DriverError, ProtocolError
 from drivers.mock.faults import FaultInjector
-from drivers.protocol import Reply, Request, decode_request, encode_reply
+from drivers.protocol import Reply, Request, decode_request, encode_reply, parse_float, parse_int
 
 Handler = Callable[[Request], tuple[str, ...]]
 
@@ -182,23 +182,21 @@ def expect_args(req: Request, *counts: int) -> tuple[str, ...]:
 
 def number(token: str, low: float, high: float) -> float:
     """A finite numeric argument within [low, high], or :class:`Reject` ``BADDATA``."""
-    if "_" in token or len(token) > 32:
-        raise Reject("BADDATA")
     try:
-        value = float(token)
-    except ValueError:
+        value = parse_float(token)
+    except ProtocolError:
         raise Reject("BADDATA") from None
-    if not (math.isfinite(value) and low <= value <= high):
+    if not low <= value <= high:
         raise Reject("BADDATA")
     return value
 
 
 def integer(token: str, low: int, high: int) -> int:
     """An integer argument within [low, high], or :class:`Reject` ``BADDATA``."""
-    body = token[1:] if token[:1] in "+-" else token
-    if not (body.isascii() and body.isdigit() and len(body) <= 12):
-        raise Reject("BADDATA")
-    value = int(token)
+    try:
+        value = parse_int(token)
+    except ProtocolError:
+        raise Reject("BADDATA") from None
     if not low <= value <= high:
         raise Reject("BADDATA")
     return value

@@ -86,41 +86,42 @@ def reset_motion(inst: Any) -> None:
 
 
 # -- detector ------------------------------------------------------------------------------
+#: Instrument reading flags -> protocol reading flags (the rest are upper-cased).
+READING_FLAGS = {"saturated": "OVER"}
+
+
 def default_integration(inst: Any) -> float:
+    """The detector's power-up integration time (s)."""
     return float(inst.config.detector.integration_time)
 
 
 def n_ranges(inst: Any) -> int:
+    """How many gain ranges the detector has (0 = least sensitive)."""
     return int(inst.config.detector.n_ranges)
 
 
-def reading_values(reading: Any) -> tuple[list[float], list[float]]:
-    return [float(v) for v in reading.value], [float(u) for u in reading.uncertainty]
+def unpack_reading(inst: Any, reading: Any, saturate: bool = False) -> dict[str, list]:
+    """A :class:`sim.instrument.Reading` as plain lists, keyed by protocol field.
+
+    With ``saturate`` the reading is shown overflowed, as a picoammeter shows it: each
+    channel at its range's full scale (converted to f_r units) and the flag ``OVER``.
+    """
+    values = [float(v) for v in reading.value]
+    flags = {READING_FLAGS.get(f, f.upper()) for f in reading.flags}
+    if saturate:
+        values = _full_scale_values(inst.config.detector, reading)
+        flags.add("OVER")
+    return {
+        "R": [int(r) for r in reading.gain_range],
+        "F": sorted(flags),
+        "V": values,
+        "U": [float(u) for u in reading.uncertainty],
+        "P": [float(p) for p in reading.pose],
+        "T": [float(reading.timestamp)],
+    }
 
 
-#: Instrument reading flags -> protocol reading flags.
-READING_FLAGS = {"saturated": "OVER"}
-
-
-def reading_flags(reading: Any) -> list[str]:
-    return sorted(READING_FLAGS.get(f, f.upper()) for f in reading.flags)
-
-
-def reading_ranges(reading: Any) -> list[int]:
-    return [int(r) for r in reading.gain_range]
-
-
-def reading_pose(reading: Any) -> list[float]:
-    return [float(p) for p in reading.pose]
-
-
-def reading_time(inst: Any, reading: Any) -> float:
-    return float(reading.timestamp)
-
-
-def saturated_values(inst: Any, reading: Any) -> list[float]:
-    """What an overflowed reading shows: each channel's range full scale, in f_r units."""
-    detector = inst.config.detector
+def _full_scale_values(detector: Any, reading: Any) -> list[float]:
     out = []
     for value, signal, gain_range in zip(reading.value, reading.signal, reading.gain_range):
         full = detector.full_scale(int(gain_range))
@@ -130,8 +131,10 @@ def saturated_values(inst: Any, reading: Any) -> list[float]:
 
 # -- lamp ----------------------------------------------------------------------------------
 def n_channels(inst: Any) -> int:
+    """How many source channels (filter-wheel positions besides ``ALL``)."""
     return int(inst.channels)
 
 
 def monitor_values(inst: Any) -> list[float]:
+    """A monitor photodiode reading (A), one value per selected channel."""
     return [float(v) for v in inst.monitor()]

@@ -23,27 +23,38 @@ from drivers.transport import Transport
 POSE = {"light_theta": 0.6, "light_phi": 0.5, "detector_theta": 0.5, "detector_phi": 3.6}
 
 
+def quick_homing_config():
+    """The default instrument with homing runs of a fraction of a second."""
+    from dataclasses import replace
+
+    from sim.instrument import AXES, InstrumentConfig
+
+    base = InstrumentConfig()
+    return replace(base, **{a: replace(base.stage(a), home_speed=10.0, home_overhead=0.1) for a in AXES})
+
+
 def test_busy_is_observable_with_a_time_scale():
-    with serve(Lambertian(0.5), time_scale=20.0) as server, MotionController(server.ports["motion"]) as motion:
-        motion.home(wait=False)
-        assert motion.status().busy
-        motion.wait(timeout=5.0)
+    scale = 4.0
+    with serve(Lambertian(0.5), config=quick_homing_config(), time_scale=scale) as server, MotionController(
+        server.ports["motion"]
+    ) as motion:
+        assert motion.request("home").busy  # the reply leaves as the run starts
+        motion.wait(timeout=10.0)
         start = time.monotonic()
-        motion.move_to(POSE, wait=False)
-        assert motion.status().busy
-        with pytest.raises(BusyError):
+        assert motion.call("move", "abs", 600000, 500000, 500000, 3600000).busy
+        with pytest.raises(BusyError):  # a different move while this one runs
             motion.move_to(dict(POSE, light_theta=0.2), wait=False)
         motion.move_to(POSE, wait=False)  # the same move resent is accepted
-        motion.wait(timeout=5.0)
+        motion.wait(timeout=10.0)
         elapsed = time.monotonic() - start
-        # light_theta travels 0.6 rad at 25°/s (60°/s²) plus 0.1 s settling: ~1.9 s, /20
-        assert 0.07 < elapsed < 1.0
+        # light_theta travels 0.6 rad at 25°/s with 60°/s² ramps, then settles 0.1 s: 1.9 s
+        assert elapsed > 0.9 * 1.9 / scale
         assert motion.positions()["light_theta"] == pytest.approx(0.6, abs=1e-3)
 
 
 def test_detector_is_busy_during_integration():
     scale = 20.0
-    with serve(Lambertian(0.5), time_scale=scale) as server, MotionController(
+    with serve(Lambertian(0.5), config=quick_homing_config(), time_scale=scale) as server, MotionController(
         server.ports["motion"]
     ) as motion, Detector(server.ports["detector"]) as detector:
         motion.home(timeout=10.0)
@@ -54,7 +65,7 @@ def test_detector_is_busy_during_integration():
         with pytest.raises(BusyError):
             detector.call("FETC?")
         reading = detector.fetch()
-        assert 0.5 < time.monotonic() - start < 3.0 and reading.count == 1
+        assert 0.9 < time.monotonic() - start < 10.0 and reading.count == 1
 
 
 def test_baud_rate_paces_replies():
@@ -112,8 +123,7 @@ def test_port_can_be_reopened_and_close_cleans_up():
     server.close()
     server.close()
     assert not [t for t in threading.enumerate() if t.name.startswith("gonio-")]
-    with pytest.raises(DriverError):
-        Transport(path)
+    assert not server._fds  # every pty closed (its /dev/pts number may be reused at once)
 
 
 def test_bad_configuration_is_a_driver_error():

@@ -92,10 +92,13 @@ def test_reconnect_after_the_port_fails():
         assert t.read_line(0.5) == b"again\n"
 
 
-def test_lost_port_raises_connection_lost_in_bounded_time():
+def test_lost_port_raises_connection_lost_in_bounded_time(tmp_path):
     echo = EchoPort()
-    t = Transport(echo.path, reconnects=2)
+    link = tmp_path / "ttyGONIO0"  # a udev-style alias: gone for good when the device goes
+    link.symlink_to(echo.path)
+    t = Transport(str(link), reconnects=2)
     echo.close()
+    link.unlink()
     start = time.monotonic()
     with pytest.raises(ConnectionLostError):
         for _ in range(3):
