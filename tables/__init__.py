@@ -7,12 +7,15 @@ Note: PyTables also installs a top-level package called ``tables``.  This projec
 """
 
 from tables.errors import ExportError, FormatError, GridError, StoreError, TableError
-
 from tables.param import Axis, Parameterization, halfdiff3, halfdiff4, spherical4
 from tables.table import Table, directional_albedo, hemisphere_image
 from tables.samples import ScatteredSamples
 from tables.h5tables import FILTERS, TableFile, open, read_table, save
 from tables.store import CampaignReader, CampaignStore, new_batch, reading_dtype
+from tables.gridding import grid, samples_from_readings
+from tables.formats.merl import read_merl, write_merl
+from tables.formats.rgl import RGLMaterial, read_rgl
+from tables.formats.astm import read_astm
 
 #: Marker that this is the gonio project's `tables` package, not PyTables.
 IS_GONIO_TABLES = True
@@ -22,5 +25,6 @@ __all__ = [
     "Axis", "Parameterization", "spherical4", "halfdiff3", "halfdiff4",
     "Table", "directional_albedo", "hemisphere_image", "ScatteredSamples",
     "FILTERS", "TableFile", "open", "read_table", "save",
-    "CampaignStore", "CampaignReader", "new_batch", "reading_dtype",
+    "CampaignStore", "CampaignReader", "new_batch", "reading_dtype", "grid", "samples_from_readings",
+    "read_merl", "write_merl", "RGLMaterial", "read_rgl", "read_astm",
 ]
