@@ -37,6 +37,23 @@ def pow_cos(one_minus_c: float, exponent: float) -> float:
     return math.exp(exponent * math.log1p(-one_minus_c))
 
 
+@njit(inline="always", **JIT)
+def half_and_cos(ix: float, iy: float, iz: float, ox: float, oy: float, oz: float) -> tuple[float, float, float, float]:
+    """Unit half vector (hx, hy, hz) of wi, wo and cos θd = wi·h.
+
+    cos θd is written symmetrically, (wi·h + wo·h)/2, so kernels built on it are bit-exactly
+    reciprocal; it equals wi·h in exact arithmetic.  For wi = -wo the half vector is 0
+    (not NaN); callers evaluate only directions above the horizon, where that cannot occur.
+    """
+    hx, hy, hz = ix + ox, iy + oy, iz + oz
+    inv = 1.0 / math.sqrt(max(hx * hx + hy * hy + hz * hz, 1e-300))
+    hx *= inv
+    hy *= inv
+    hz *= inv
+    c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
+    return hx, hy, hz, c
+
+
 @njit(parallel=True, **JIT)
 def first_invalid_direction(w: np.ndarray, tolerance: float) -> int:
     """Index of the first row of ``w`` (shape (M, 3)) that is non-finite or off unit length.

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim.brdf.base import BRDF, broadcast_channels, channel_array, common_channels, scalar_param
 from sim.errors import ParameterError
 from sim.fresnel import schlick_scalar
-from sim.numerics import JIT, njit, pow_cos, prange
+from sim.numerics import JIT, half_and_cos, njit, pow_cos, prange
 
 EXPONENT_MAX = 1e9
 
@@ -42,12 +42,7 @@ def _ashikhmin_rows(wi, wo, nu, nv, rd, rs, out):
             for c in range(channels):
                 out[r, c] = 0.0
             continue
-        hx, hy, hz = ix + ox, iy + oy, iz + oz
-        inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
-        hx *= inv
-        hy *= inv
-        hz *= inv
-        k_dot_h = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
+        hx, hy, hz, k_dot_h = half_and_cos(ix, iy, iz, ox, oy, oz)
         s = hx * hx + hy * hy
         exponent = (nu * hx * hx + nv * hy * hy) / s if s > 0.0 else 0.0
         lobe = norm * pow_cos(s / (1.0 + hz), exponent) / (k_dot_h * max(iz, oz))

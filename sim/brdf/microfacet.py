@@ -27,7 +27,7 @@ from sim.brdf.distributions import (
 )
 from sim.errors import ParameterError
 from sim.fresnel import CONDUCTOR, Fresnel, conductor_fast, fresnel_scalar
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, half_and_cos, njit, prange
 
 #: Smallest roughness accepted (α); below it use the delta mirror.
 ALPHA_MIN = 1e-7
@@ -62,19 +62,6 @@ def _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, ax, ay):
     return num / max(math.pi * ax * ay * t * t * den, 1e-300)
 
 
-@njit(inline="always", **JIT)
-def _half_and_cos(ix, iy, iz, ox, oy, oz):
-    """Unit half vector and cos θd = wi·h, written symmetrically in wi and wo."""
-    hx, hy, hz = ix + ox, iy + oy, iz + oz
-    inv = 1.0 / math.sqrt(max(hx * hx + hy * hy + hz * hz, 1e-300))  # wi = -wo: h = 0, not NaN
-    hx *= inv
-    hy *= inv
-    hz *= inv
-    # Symmetric in wi and wo (bit-exact reciprocity); equal to wi·h in exact arithmetic.
-    c = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-    return hx, hy, hz, c
-
-
 @njit(**JIT)
 def _geometry_block(comp, m, kind, mask, px, py, base, cos_d):
     """base[j] = D G / (4 iz oz) and cos_d[j] = wi·h for the first m rows of a block.
@@ -86,14 +73,14 @@ def _geometry_block(comp, m, kind, mask, px, py, base, cos_d):
     if kind == GGX and mask != MASK_VGROOVE:
         for j in range(m):
             ix, iy, iz, ox, oy, oz = ix_[j], iy_[j], iz_[j], ox_[j], oy_[j], oz_[j]
-            hx, hy, hz, c = _half_and_cos(ix, iy, iz, ox, oy, oz)
+            hx, hy, hz, c = half_and_cos(ix, iy, iz, ox, oy, oz)
             dg = _ggx_smith(ix, iy, iz, ox, oy, oz, hx, hy, hz, mask, px, py)
             base[j] = 0.25 * dg if (iz > 0.0) & (oz > 0.0) else 0.0
             cos_d[j] = c
         return
     for j in range(m):
         ix, iy, iz, ox, oy, oz = ix_[j], iy_[j], iz_[j], ox_[j], oy_[j], oz_[j]
-        hx, hy, hz, c = _half_and_cos(ix, iy, iz, ox, oy, oz)
+        hx, hy, hz, c = half_and_cos(ix, iy, iz, ox, oy, oz)
         dg = distribution_d(kind, hx, hy, hz, px, py) * masking_over_cosines(
             mask, kind, ix, iy, iz, ox, oy, oz, hz, c, px, py)
         base[j] = 0.25 * dg if (iz > 0.0) & (oz > 0.0) else 0.0

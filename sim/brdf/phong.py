@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, broadcast_channels, channel_array, common_channels, scalar_param
 from sim.errors import ParameterError
-from sim.numerics import JIT, njit, pow_cos, prange
+from sim.numerics import JIT, half_and_cos, njit, pow_cos, prange
 
 EXPONENT_MAX = 1e9
 
@@ -36,11 +36,7 @@ def _phong_rows(wi, wo, blinn, exponent, norm, kd_over_pi, ks, out):
                 out[r, c] = 0.0
             continue
         if blinn:
-            hx, hy, hz = ix + ox, iy + oy, iz + oz
-            inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
-            hx *= inv
-            hy *= inv
-            hz *= inv
+            hx, hy, hz, _ = half_and_cos(ix, iy, iz, ox, oy, oz)
             one_minus = (hx * hx + hy * hy) / (1.0 + hz)
         else:
             dx, dy, dz = -ix - ox, -iy - oy, iz - oz
