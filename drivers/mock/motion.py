@@ -22,6 +22,10 @@ BLOCKING = frozenset({"FS", "WL", "FD"})
 MAX_STEPS = 2**31 - 1
 
 
+#: ``get`` settings read from the stage configuration (steps, steps/s, steps/s²).
+STAGE_SETTINGS = {"limit.min": "soft_min", "limit.max": "soft_max", "maxspeed": "max_speed", "accel": "acceleration"}
+#: Every ``get`` setting.
+GET_SETTINGS = ("device.id", "pos", *STAGE_SETTINGS)
 #: Where along its distance an injected stall or limit hit stops the axis.
 FAULT_FRACTION = 0.5
 
@@ -153,13 +157,12 @@ class MotionFirmware(Firmware):
         return tuple(str(values[a]) for a in axes)
 
     def _setting(self, setting: str) -> dict[str, Any] | None:
-        inst = self.instrument
         if setting == "pos":
             return self._steps()
-        if setting in ("limit.min", "limit.max", "maxspeed", "accel"):
-            field = {"limit.min": "soft_min", "limit.max": "soft_max", "maxspeed": "max_speed", "accel": "acceleration"}
-            return {a: steps(getattr(simapi.stage(inst, a), field[setting])) for a in AXES}
-        return None
+        field = STAGE_SETTINGS.get(setting)
+        if field is None:
+            return None
+        return {a: steps(getattr(simapi.stage(self.instrument, a), field)) for a in AXES}
 
     def warnings(self, req: Request) -> tuple[str, ...]:
         args = expect_args(req, 0, 1)

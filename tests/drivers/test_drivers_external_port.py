@@ -30,4 +30,5 @@ def test_roundtrip_module_against_environment_ports():
         assert not server.errors
     summary = result.stdout.strip().splitlines()[-1]
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
-    assert "5 passed, 1 skipped" in summary, summary  # only the fault-injection test needs the mock
+    assert "failed" not in summary and "error" not in summary, summary
+    assert "passed, 1 skipped" in summary, summary  # only the fault-injection test needs the mock

@@ -75,6 +75,24 @@ def power_up(ports: dict[str, str]) -> None:
             device.request("*CLS", check_flags=False)
 
 
+def test_every_firmware_command_has_a_documented_example():
+    from sim.brdf import Lambertian
+    from sim.instrument import VirtualInstrument
+
+    from drivers.mock import build_firmwares
+    from drivers.mock.motion import GET_SETTINGS
+
+    requests = [decode_request(q) for block in documented_exchanges() for q, _ in block]
+    shown = {(r.address, r.command.upper(), " ".join(r.args[:1]).lower()) for r in requests}
+    for fw in build_firmwares(VirtualInstrument(Lambertian(0.5))):
+        for command in fw.handlers:
+            assert any(a == fw.address and c == command for a, c, _ in shown), (fw.name, command)
+    for setting in GET_SETTINGS:
+        assert (1, "GET", setting) in shown, setting
+    for sub in (("WARNINGS", "clear"), ("SYSTEM", "reset"), ("MOVE", "abs")):
+        assert (1, *sub) in shown, sub
+
+
 def prepare(ports: dict[str, str], address: int) -> None:
     """The state the detector examples assume: homed stages, lamp on, shutter open."""
     if address == 2:
