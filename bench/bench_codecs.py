@@ -6,7 +6,9 @@ after the HDF5 filters, :attr:`EncodedTable.nbytes`), the ratio to raw MERL floa
 (34,992,012 bytes), encode and decode wall seconds, Mqueries/s of ``eval`` on the encoded
 form (``--queries`` random pairs), and the metrics of :func:`tables.metrics.compare`
 against the 90x90x180 table (cosine-weighted relative RMSE, θ < 80°; log RMSE; max
-relative error; albedo error).  A summary averages the RGL materials per codec and marks
+relative error; albedo error; PSNR in dB of a 64 x 64 point-lit sphere, linear RGB).
+Queries are timed on one thread (``single_threaded``: on this shared 2-core machine threads
+only add contention).  A summary averages the RGL materials per codec and marks
 the configurations meeting the issue's goal (<= 1 % of raw at <= 2 % cos-weighted RMSE).
 
 The PCA basis (Nielsen et al. 2015 mapping; 100 Ngan presets + 30 analytic samples) is
@@ -29,6 +31,7 @@ from sim.fresnel import Fresnel
 from tables import Table, halfdiff3
 from tables.codecs import build_basis, encode, training_brdfs
 from tables.codecs.base import node_directions
+from tables.codecs.threads import single_threaded
 from tables.metrics import compare, sample_pairs
 
 RAW_MERL = 34_992_012
@@ -38,9 +41,11 @@ CONFIGS = [
     ("quantized", {"mode": "log-u16"}),
     ("quantized", {"mode": "float16"}),
     ("quantized", {"mode": "mantissa", "bits": 6}),
-    ("lowrank", {"rank": 2}),
+    ("quantized", {"mode": "mantissa", "bits": 3}),
     ("lowrank", {"rank": 4}),
-    ("lowrank", {"rank": 8}),
+    ("lowrank", {"rank": 10}),
+    ("lowrank", {"rank": 16}),
+    ("lowrank", {"rank": 10, "mapping": "log"}),
     ("pca", {"k": 16}),
     ("pca", {"k": 16, "cells": 60}),
     ("fit", {"model": "ggx"}),
@@ -81,23 +86,24 @@ def run_one(table: Table, codec: str, params: dict, basis, queries: tuple) -> di
     decode_s = time.perf_counter() - t0
     wi, wo = queries
     enc.eval(wi[:1000], wo[:1000])  # warm caches (decoded table of PCA, compiled kernels)
-    t0 = time.perf_counter()
-    enc.eval(wi, wo)
-    mq = wi.shape[0] / (time.perf_counter() - t0) / 1e6
+    with single_threaded():
+        t0 = time.perf_counter()
+        enc.eval(wi, wo)
+        mq = wi.shape[0] / (time.perf_counter() - t0) / 1e6
     row = {"bytes": enc.nbytes, "ratio": enc.nbytes / RAW_MERL, "encode_s": enc.encode_seconds,
            "decode_s": decode_s, "mq_s": mq}
-    row.update(compare(table, enc, n=1 << 16, seed=1))
+    row.update(compare(table, enc, n=1 << 16, seed=1, images=True))
     return row
 
 
 HEADER = (f"{'codec':34s} {'bytes':>10s} {'% raw':>8s} {'enc s':>7s} {'dec s':>7s} {'Mq/s':>6s} "
-          f"{'cosRMSE':>8s} {'logRMSE':>8s} {'maxRel':>8s} {'albedo':>7s}")
+          f"{'cosRMSE':>8s} {'logRMSE':>8s} {'maxRel':>8s} {'albedo':>7s} {'PSNR':>6s}")
 
 
 def fmt(name: str, r: dict) -> str:
     return (f"{name:34s} {r['bytes']:10d} {100 * r['ratio']:8.4f} {r['encode_s']:7.2f} {r['decode_s']:7.2f} "
             f"{r['mq_s']:6.1f} {r['cos_rel_rmse']:8.4f} {r['log_rmse']:8.4f} {r['max_rel_error']:8.3g} "
-            f"{r['albedo_error']:7.4f}")
+            f"{r['albedo_error']:7.4f} {min(r['psnr_db'], 999.0):6.1f}")
 
 
 def main() -> None:

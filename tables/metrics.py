@@ -14,7 +14,7 @@ returns every metric in one dict (what a study records).
   Nicodemus et al. 1977, Eq. 37; the same fixed quadrature for both, from
   :func:`tables.table.directional_albedo`).
 * :func:`image_rmse`, :func:`psnr`: linear-RGB image error; PSNR = 20 log10(peak / RMSE) dB
-  with peak the reference maximum.
+  with peak the reference maximum; :func:`image_error` renders two BRDFs and compares.
 
 References
 ----------
@@ -101,13 +101,28 @@ def psnr(reference: ArrayLike, image: ArrayLike, peak: float | None = None) -> f
     return math.inf if err == 0.0 else 20.0 * math.log10(peak / err)
 
 
-def compare(ref: BRDF, test: BRDF, n: int = 1 << 16, seed: int = 0, albedo: bool = True) -> dict[str, float]:
+def image_error(ref: BRDF, test: BRDF, size: int = 64, environment: bool = False) -> dict[str, float]:
+    """RMSE and PSNR (dB) of ``test``'s sphere image against ``ref``'s, linear RGB.
+
+    Both are rendered by :mod:`tables.render` under the default point light (or the default
+    environment with ``environment=True``) at ``size`` x ``size`` pixels.
+    """
+    from tables.render import render_environment, render_point_light
+
+    render = render_environment if environment else render_point_light
+    a, b = render(ref, size=size), render(test, size=size)
+    return {"image_rmse": image_rmse(a, b), "psnr_db": psnr(a, b)}
+
+
+def compare(ref: BRDF, test: BRDF, n: int = 1 << 16, seed: int = 0, albedo: bool = True,
+            images: bool = False) -> dict[str, float]:
     """Every value metric of ``test`` against ``ref`` on :func:`sample_pairs` (n pairs, seed).
 
     Returns
     -------
     dict
-        ``cos_rel_rmse``, ``log_rmse``, ``max_rel_error`` and (with ``albedo``) ``albedo_error``.
+        ``cos_rel_rmse``, ``log_rmse``, ``max_rel_error``, with ``albedo`` ``albedo_error``,
+        and with ``images`` the point-light ``image_rmse`` and ``psnr_db`` of :func:`image_error`.
     """
     wi, wo = sample_pairs(n, seed)
     f, g = ref.eval(wi, wo), test.eval(wi, wo)
@@ -115,4 +130,6 @@ def compare(ref: BRDF, test: BRDF, n: int = 1 << 16, seed: int = 0, albedo: bool
            "max_rel_error": max_relative_error(f, g)}
     if albedo:
         out["albedo_error"] = albedo_error(ref, test)
+    if images:
+        out.update(image_error(ref, test))
     return out

@@ -227,6 +227,21 @@ def above_horizon(param: Parameterization) -> NDArray[np.bool_]:
     return ((wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)).reshape(param.shape)
 
 
+def channel_scale(values: NDArray, keep: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Typical magnitude per channel: the median of the positive kept values, (C,) in 1/sr.
+
+    Offsets of log mappings are set relative to it rather than to the maximum: measured
+    tables can hold a few huge values at grazing nodes (f = f·cosθo / cosθo with cosθo ~
+    1e-7), and an offset scaled by those would flatten every ordinary value.
+    """
+    kept = values[keep]
+    out = np.empty(values.shape[-1])
+    for c in range(values.shape[-1]):
+        pos = kept[:, c][kept[:, c] > 0.0]
+        out[c] = np.median(pos) if pos.size else 1.0
+    return np.maximum(out, np.finfo(np.float64).tiny)
+
+
 def fill_invalid(values: NDArray, keep: NDArray[np.bool_]) -> NDArray[np.float64]:
     """Copy of ``values`` (shape + (C,)) with cells where ``keep`` is False set to the nearest kept cell."""
     from tables.interpolate import nearest_valid_index

@@ -2,7 +2,9 @@
 
 The table is unfolded into a matrix whose rows are the leading ``split`` axes and whose
 columns are the remaining axes times the channels (for ``halfdiff3`` with split 2: rows
-(θh, θd), columns (φd, C)), mapped by ℓ = ln(f + ε_c) with ε_c = ``eps``·max_c, and
+(θh, θd), columns (φd, C)), mapped by ℓ = ln(f c + ε_c) with c = cosθi cosθo (the
+cosine weighting of Nielsen et al. 2015; ``mapping="log"`` drops it) and ε_c = ``eps``
+times the median positive f c of channel c (robust to a few huge grazing values), and
 truncated to rank r:
 
     ℓ(x, y) ≈ Σ_k g_k(x) h_k(y)      (Kautz & McCool 1999, Eq. 4; Lawrence et al. 2004,
@@ -33,8 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tables.codecs.base import (
-    EncodedTable, above_horizon, dense_values, fill_invalid, read_array, read_mask, table_like, write_array,
-    write_mask,
+    EncodedTable, above_horizon, channel_scale, dense_values, fill_invalid, node_directions, read_array, read_mask,
+    table_like, write_array, write_mask,
 )
 from tables.codecs.errors import CodecError
 from tables.codecs.threads import single_threaded
@@ -91,26 +93,60 @@ class LowRankTable(EncodedTable):
                              else "linear")
         return np.einsum("mk,mkc->mc", g, h.reshape(-1, r, c))
 
-    def lookup_rows(self, coords: NDArray) -> NDArray[np.float64]:
-        return np.maximum(np.exp(self.log_values(coords)) - self._eps, 0.0)
+    @property
+    def mapping(self) -> str:
+        return str(self.params.get("mapping", "log"))
 
-    def decode(self) -> Table:
+    def forward(self, values: NDArray, cos: NDArray) -> NDArray[np.float64]:
+        """The codec's mapping ℓ of values ``(M, C)`` with c = cosθi cosθo ``(M, 1)``."""
+        return _forward(values, cos, self._eps, self.mapping)
+
+    def _inverse(self, log_v: NDArray, cos: NDArray) -> NDArray[np.float64]:
+        w = np.maximum(np.exp(log_v) - self._eps, 0.0)
+        if self.mapping == "cos-log":
+            w = np.where(cos > 0.0, w / np.where(cos > 0.0, cos, 1.0), 0.0)
+        return w
+
+    def lookup_rows(self, coords: NDArray) -> NDArray[np.float64]:
+        wi, wo = self.param.directions(coords)
+        return self._inverse(self.log_values(coords), _cosines(wi, wo))
+
+    def log_table(self) -> NDArray[np.float64]:
+        """ℓ̂ at every node, ``param.shape + (C,)``."""
         r = self.rank
         g = self._g.reshape(-1, r).astype(np.float64)
         h = self._h.reshape(-1, r, self.channels).astype(np.float64)
-        log_t = np.einsum("ak,bkc->abc", g, h).reshape(self.param.shape + (self.channels,))
-        values = np.maximum(np.exp(log_t) - self._eps, 0.0)
+        return np.einsum("ak,bkc->abc", g, h).reshape(self.param.shape + (self.channels,))
+
+    def decode(self) -> Table:
+        wi, wo = node_directions(self.param)
+        cos = _cosines(wi, wo).reshape(self.param.shape + (1,))
+        values = self._inverse(self.log_table(), cos)
         values[~(self._mask & above_horizon(self.param))] = 0.0
-        return table_like(self.param, values, self._mask.copy(), self.method, f"lowrank-{r}")
+        return table_like(self.param, values, self._mask.copy(), self.method, f"lowrank-{self.rank}")
 
 
-def _log_matrix(table: Table, split: int, eps: float):
+def _cosines(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
+    """c = max(cosθi, 0) max(cosθo, 0) as a column ``(M, 1)``."""
+    return (np.clip(wi[..., 2], 0.0, None) * np.clip(wo[..., 2], 0.0, None))[..., None]
+
+
+def _forward(values: NDArray, cos: NDArray, e: NDArray, mapping: str) -> NDArray[np.float64]:
+    w = np.maximum(values, 0.0) * (cos if mapping == "cos-log" else 1.0)
+    return np.log(w + e)
+
+
+def _log_matrix(table: Table, split: int, eps: float, mapping: str):
     values, mask = dense_values(table)
     keep = mask & above_horizon(table.param)
     if not keep.any():
         raise CodecError("the table has no valid above-horizon cell to factor")
-    e = eps * np.maximum(values[keep].max(axis=0), np.finfo(np.float64).tiny)
-    log_t = np.log(fill_invalid(np.maximum(values, 0.0), keep) + e)
+    wi, wo = node_directions(table.param)
+    cos = _cosines(wi, wo).reshape(table.param.shape + (1,))
+    weighted = np.maximum(values, 0.0) * (cos if mapping == "cos-log" else 1.0)
+    e = eps * channel_scale(weighted, keep)
+    # masked and below-horizon nodes (c = 0) take the ℓ of their nearest kept node
+    log_t = fill_invalid(_forward(values, cos, e, mapping), keep)
     rows = int(np.prod(table.param.shape[:split]))
     return log_t.reshape(rows, -1), e, mask, keep
 
@@ -135,7 +171,7 @@ def truncated_svd(mat: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
 
 
 def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = None, split: int = 2,
-                   eps: float = 1e-4) -> LowRankTable:
+                   eps: float = 1e-2, mapping: str = "cos-log") -> LowRankTable:
     """Factor ``table`` to rank ``rank`` (or the smallest rank whose bound is <= ``tol`` nats).
 
     Parameters
@@ -148,14 +184,20 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
     split : int
         Number of leading axes in the row factor, 1 <= split < D.
     eps : float
-        Offset of the log mapping relative to the channel maximum (default 1e-4).
+        Offset of the log mapping relative to the channel's median positive value (default 1e-2).
+    mapping : {"cos-log", "log"}
+        ℓ = ln(f c + ε) with c = cosθi cosθo (default; the cosine weighting of Nielsen et
+        al. 2015, Eq. 4, which keeps the huge grazing values of measured data from taking
+        the rank budget), or ℓ = ln(f + ε).
     """
     ndim = table.param.ndim
     if not 1 <= split < ndim:
         raise CodecError(f"split must lie in [1, {ndim - 1}]; got {split!r}")
     if not 0.0 < eps < 1.0:
         raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
-    mat, e, mask, keep = _log_matrix(table, split, eps)
+    if mapping not in ("cos-log", "log"):
+        raise CodecError(f"mapping must be 'cos-log' or 'log'; got {mapping!r}")
+    mat, e, mask, keep = _log_matrix(table, split, eps, mapping)
     with single_threaded():
         u, s, vt, energy = truncated_svd(mat)
     n_keep = int(keep.sum())
@@ -174,7 +216,8 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
     row_norm = float(np.sqrt((g.astype(np.float64) ** 2).sum(axis=1)).max())
     col_norm = float(np.sqrt((h.astype(np.float64) ** 2).sum(axis=1)).max())
     bound = float(tail[rank]) + 3.0 * FLOAT32_EPS * row_norm * col_norm * math.sqrt(rank)
-    params = {"rank": int(rank), "split": int(split), "eps": float(eps), "rms_log_bound": bound}
+    params = {"rank": int(rank), "split": int(split), "eps": float(eps), "mapping": mapping,
+              "rms_log_bound": bound}
     enc = LowRankTable(table.param, table.channels, table.method, params)
     enc._g = g.reshape(shape[:split] + (rank,))
     enc._h = h.reshape(shape[split:] + (table.channels, rank)).swapaxes(-1, -2).copy()

@@ -8,7 +8,8 @@ query between nodes.
 
 ``log-u16``
     ℓ = ln(f + ε_c), q = round((ℓ - ln ε_c)/s), s = (ln(max_c + ε_c) - ln ε_c)/65535, with
-    ε_c = ``eps``·max_c (f = 0 maps to code 0 exactly).  |ℓ̂ - ℓ| <= s/2 gives
+    ε_c = ``eps``·m_c, m_c the median positive value of channel c (robust to a few huge
+    grazing values in measured data; f = 0 maps to code 0 exactly).  |ℓ̂ - ℓ| <= s/2 gives
     |f̂ - f| <= (f + ε_c)(e^{s/2} - 1): rel = e^{s/2} - 1, abs = ε_c (e^{s/2} - 1).  The
     log mapping spends the 16 bits evenly over the dynamic range (Ward's LogLuv, 1998,
     uses the same idea for HDR pixels).
@@ -31,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tables.codecs.base import (
-    GZIP_LEVEL, EncodedTable, dense_values, read_array, read_mask, table_like, write_array, write_mask,
+    GZIP_LEVEL, EncodedTable, channel_scale, dense_values, read_array, read_mask, table_like, write_array, write_mask,
 )
 from tables.codecs.errors import CodecError
 from tables.table import Table
@@ -96,8 +97,8 @@ class QuantizedTable(EncodedTable):
         return 2.0 ** -(int(self.params["bits"]) + 1) + ROUNDING_SLACK, 0.0
 
 
-def _encode_log(values: NDArray, cmax: NDArray, eps: float) -> tuple[NDArray, NDArray]:
-    e = eps * cmax
+def _encode_log(values: NDArray, cmax: NDArray, scale: NDArray, eps: float) -> tuple[NDArray, NDArray]:
+    e = np.minimum(eps * scale, cmax)
     lo = np.log(e)
     step = (np.log(cmax + e) - lo) / U16_MAX
     codes = np.rint((np.log(np.maximum(values, 0.0) + e) - lo) / step)
@@ -130,8 +131,8 @@ def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bit
     table : Table
     mode : {"log-u16", "float16", "mantissa"}
     eps : float
-        ``log-u16`` offset relative to the channel maximum, in (0, 1): sets the floor below
-        which values are resolved only absolutely (default 1e-6).
+        ``log-u16`` offset relative to the channel's median positive value, in (0, 1): sets
+        the floor below which values are resolved only absolutely (default 1e-6).
     bits : int
         ``mantissa``: explicit significand bits kept, 0-52 (default 10, rel. error 2^-11).
     """
@@ -141,7 +142,7 @@ def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bit
     if mode == "log-u16":
         if not 0.0 < eps < 1.0:
             raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
-        codes, scalars = _encode_log(values, cmax, eps)
+        codes, scalars = _encode_log(values, cmax, channel_scale(values, mask), eps)
         params = {"mode": mode, "eps": float(eps)}
     elif mode == "float16":
         codes, scalars = _encode_f16(values, cmax)

@@ -8,24 +8,24 @@ import pytest
 
 from _codec_cases import CASES, case_table
 from tables.codecs import CodecError, encode, load
-from tables.codecs.base import above_horizon
+from tables.codecs.base import above_horizon, node_directions
 from tables.interpolate import interpolate
 from tables.metrics import sample_pairs
 
 
 def _log_errors(table, enc):
-    keep = table.mask & above_horizon(table.param)
-    e = enc._eps
-    f = np.asarray(table.values)[keep]
-    g = np.asarray(enc.decode().values)[keep]
-    return np.log(g + e) - np.log(f + e)
+    keep = (table.mask & above_horizon(table.param)).reshape(-1)
+    wi, wo = node_directions(table.param)
+    cos = (np.clip(wi[:, 2], 0, None) * np.clip(wo[:, 2], 0, None))[:, None]
+    exact = enc.forward(np.asarray(table.values).reshape(-1, 3), cos)
+    return (enc.log_table().reshape(-1, 3) - exact)[keep]
 
 
 @pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("rank", [1, 4, 12])
-def test_lowrank_meets_its_rms_log_bound(case, rank):
+@pytest.mark.parametrize("rank,mapping", [(1, "cos-log"), (4, "log"), (12, "cos-log")])
+def test_lowrank_meets_its_rms_log_bound(case, rank, mapping):
     table = case_table(case)
-    enc = encode(table, "lowrank", rank=rank)
+    enc = encode(table, "lowrank", rank=rank, mapping=mapping)
     err = _log_errors(table, enc)
     assert np.sqrt(np.mean(err ** 2)) <= enc.log_bound()
     assert enc.rank == rank
@@ -46,13 +46,11 @@ def test_lowrank_eval_is_factor_by_factor_trilinear_in_log_space():
     enc = encode(table, "lowrank", rank=6)
     wi, wo = sample_pairs(3000, seed=2)
     got = enc.eval(wi, wo)
-    log_table = np.log(np.asarray(enc.decode().values) + enc._eps)
-    # decode() zeroes below-horizon cells; rebuild the log table from the factors everywhere
-    r = enc.rank
-    full = np.einsum("ak,bkc->abc", enc._g.reshape(-1, r).astype(float), enc._h.reshape(-1, r, 3).astype(float))
-    log_table = full.reshape(table.param.shape + (3,))
-    expected = np.exp(interpolate(table.param.axes, log_table, table.param.coords(wi, wo))) - enc._eps
-    assert np.allclose(got, np.maximum(expected, 0.0), rtol=1e-9, atol=1e-12)
+    # the product of interpolated factors = the interpolated rank-r log table, then unmapped
+    log_q = interpolate(table.param.axes, enc.log_table(), table.param.coords(wi, wo))
+    cos = (wi[:, 2] * wo[:, 2])[:, None]
+    expected = np.maximum(np.exp(log_q) - enc._eps, 0.0) / cos
+    assert np.allclose(got, expected, rtol=1e-9, atol=1e-12)
 
 
 def test_lowrank_hdf5_round_trip(tmp_path):
@@ -71,3 +69,5 @@ def test_lowrank_rejects_bad_parameters():
         encode(table, "lowrank", split=3)
     with pytest.raises(CodecError, match="rank"):
         encode(table, "lowrank", rank=0)
+    with pytest.raises(CodecError, match="mapping"):
+        encode(table, "lowrank", mapping="sqrt")

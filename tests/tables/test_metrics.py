@@ -9,7 +9,8 @@ import pytest
 
 from sim.brdf import Distribution, Lambertian, Microfacet
 from tables.metrics import (
-    albedo_error, compare, cosine_weighted_rel_rmse, image_rmse, log_rmse, max_relative_error, psnr, sample_pairs,
+    albedo_error, compare, cosine_weighted_rel_rmse, image_error, image_rmse, log_rmse, max_relative_error, psnr,
+    sample_pairs,
 )
 
 
@@ -67,3 +68,17 @@ def test_compare_reports_every_metric_and_zero_for_identical_models():
     assert all(v == 0.0 for v in same.values())
     other = compare(m, Lambertian(0.5), n=2000, albedo=False)
     assert other["cos_rel_rmse"] > 0.1 and "albedo_error" not in other
+
+
+def test_image_error_of_a_model_against_itself_and_a_darker_one():
+    m = Microfacet(Distribution("ggx", 0.3, 0.3))
+    same = image_error(m, m, size=16)
+    assert same == {"image_rmse": 0.0, "psnr_db": math.inf}
+    # a Lambertian at half the albedo: the image halves, so RMSE = RMS(image)/2 and PSNR is finite
+    full, half = Lambertian(0.8), Lambertian(0.4)
+    err = image_error(full, half, size=16)
+    from tables.render import render_point_light
+
+    img = render_point_light(full, size=16)
+    assert err["image_rmse"] == pytest.approx(0.5 * np.sqrt(np.mean(img ** 2)), rel=1e-12)
+    assert err["psnr_db"] == pytest.approx(20 * math.log10(img.max() / err["image_rmse"]), rel=1e-12)
