@@ -241,3 +241,9 @@ def _kernel(coords, order, use_order, values, mask, has_mask, lo, inv_step, size
             r = order[start + j] if use_order else start + j
             for c in range(channels):
                 out[r, c] = res[j, c]
+
+
+#: The same kernel compiled without the parallel machinery, for runs on one numba thread
+#: (about a third faster there).  Not cached: it shares ``_kernel``'s Python function, and
+#: numba's cache index is keyed by that function, not by the compile options.
+_kernel_serial = njit(**dict(JIT, cache=False))(_kernel.py_func)

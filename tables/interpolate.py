@@ -36,7 +36,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _locate_many
+from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _kernel_serial, _locate_many
 from tables.errors import GridError
 from tables.param import Axis
 
@@ -145,7 +145,8 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     order = np.zeros(1, dtype=np.int64)
     if use_order:
         order, coords = sorted_
-    _kernel(coords, order, use_order, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
+    kernel = _kernel_serial if numba.get_num_threads() == 1 else _kernel
+    kernel(coords, order, use_order, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
             grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", out)
     return out
 
