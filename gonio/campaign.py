@@ -35,7 +35,11 @@ from gonio.campaign_log import CampaignLog
 from gonio.campaign_plan import build_plan, grid_readings, reading_error, table_error
 from gonio.errors import CampaignError, UnreachablePoseError
 from gonio.instrument import Gonioreflectometer, Measurement
+from sim.instrument import CALIBRATION_POSES
 from tables.store import FLAG_BLIND, FLAG_RETRIED
+
+#: ``range`` of a log row for a pose the instrument refused (no reading was taken).
+REFUSED_RANGE = -1
 
 
 @dataclass
@@ -113,6 +117,14 @@ def _order(campaign: Campaign) -> Any:
     return Scheduler(MotionModel.from_config(config), budget_s=1.0)
 
 
+def sequential_channels(campaign: Campaign) -> int | None:
+    """Channels to read one filter-wheel position at a time, or None (all at once)."""
+    det = campaign.spec.get("detector", {})
+    if det.get("read", "all") != "sequential":
+        return None
+    return det.get("channels") or int(campaign.sample.channels)
+
+
 def count_measures(campaign: Campaign) -> int | None:
     """Measurements of a dry run of the plan (None for adaptive plans, which depend on readings)."""
     if campaign.spec["plan"]["kind"] == "adaptive":
@@ -165,6 +177,8 @@ class Session:
         row = self.log.logged_measure(msg.pose)
         if row is not None:
             self.progress.update(1)
+            if row["flags"] & FLAG_BLIND and row["range"] < 0:  # refused by the instrument when logged
+                self.blind["refused"] = self.blind.get("refused", 0) + 1
             return None if row["flags"] & FLAG_BLIND else row["value"] * self.factor
         if self.stop.is_set():
             raise Paused()
@@ -173,7 +187,7 @@ class Session:
         except UnreachablePoseError:
             self.blind["refused"] = self.blind.get("refused", 0) + 1
             nan = np.full(np.shape(self.reference) or (1,), np.nan)
-            m = Measurement(msg.pose, (np.nan,) * 4, nan, nan, -1, ("BLIND",), self.t_last, False)
+            m = Measurement(msg.pose, (np.nan,) * 4, nan, nan, REFUSED_RANGE, ("BLIND",), self.t_last, False)
         t = self.t_instrument(m) if np.isfinite(m.value).all() else self.t_last
         self.log.append([m], [t])
         self.t_last, self.live = t, self.live + 1
@@ -190,8 +204,6 @@ class Session:
         if rows is not None:
             self.factor = calibration_factor(self.reference, rows["value"], rows["uncertainty"])[0]
             return
-        from gonio.mockrig import CALIBRATION_POSES
-
         result = self.gonio.calibrate(self.reference, CALIBRATION_POSES, self.cal_repeats, self.exchange)
         times = [self.t_instrument(m) for m in result.readings]
         self.log.append(result.readings, times, calibration=True)
@@ -267,7 +279,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: bool = T
     summary = Summary(spec["name"], str(campaign.output))
     with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as (gonio, ref, swap):
         det = spec.get("detector", {})
-        gonio.prepare(det.get("integration_time_s", 0.05), det.get("gain_range", "auto"))
+        gonio.prepare(det.get("integration_time_s", 0.05), det.get("gain_range", "auto"), sequential_channels(campaign))
         bar = _progress(progress, count_measures(campaign), stream)
         session = Session(gonio, log, campaign, ref, swap, stop, bar)
         try:

@@ -17,6 +17,7 @@ settings, the calibration and the output file::
     [detector]
     integration_time_s = 0.05
     gain_range = "auto"
+    read = "all"                 # | "sequential": one filter-wheel position per channel
     [calibration]
     reference = "spectralon"     # | "none"; reference_fr = [...] for real hardware
     [output]
@@ -100,6 +101,9 @@ SCHEMA = {
     "detector": Table({
         "integration_time_s": Field(float, default=0.05, lo=1e-5, hi=100.0),
         "gain_range": Field((str, int), default="auto", check=_gain),
+        "read": Field(str, default="all", choices=("all", "sequential"),
+                      doc="all channels at once (open filter wheel) or one wheel position at a time"),
+        "channels": Field(int, default=0, lo=0, hi=64, doc="channels to read sequentially (0: the sample's)"),
     }, required=False),
     "calibration": Table({
         "reference": Field(str, default="spectralon", choices=("spectralon", "none")),
@@ -229,6 +233,9 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
         problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")
     base = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
     sample = _sample(spec, base, problems)
+    det = spec.get("detector", {})
+    if det.get("read") == "sequential" and not det.get("channels") and sample is None:
+        problems.append(f"{ROOT}.detector.channels: needed for sequential reading without a [sample]")
     if problems:
         raise CampaignFileError(where, problems)
     return Campaign(pathlib.Path(path) if path is not None else None, spec, sample)

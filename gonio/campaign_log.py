@@ -4,8 +4,9 @@ Rows go to :class:`tables.store.CampaignStore` (created on the first reading, wh
 channel count is known).  Every measurement is appended and flushed as it arrives (one log
 batch per reading), a calibration as one batch of ``FLAG_CALIBRATION`` rows, so ``kill -9``
 loses at most the reading being taken.  On resume the verified prefix is read back: the
-j-th calibration batch answers the plan's j-th ``Calibrate``, and a ``Measure`` gets back the logged reading of its pose
-(:meth:`CampaignLog.logged_measure`).
+j-th calibration batch answers the plan's j-th ``Calibrate``, and a ``Measure`` gets back
+the logged reading of its pose (:meth:`CampaignLog.logged_measure`), whatever order the
+resumed plan measures its batch in.
 """
 
 from __future__ import annotations

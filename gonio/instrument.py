@@ -119,7 +119,9 @@ class Gonioreflectometer:
         self.max_attempts = int(max_attempts)
         #: Recoveries done, by kind (for the summary and tests).
         self.recoveries: dict[str, int] = {}
-        self._gain: int | str = "auto"
+        #: Channels read one filter-wheel position at a time (None: all at once, wheel open).
+        self.sequential: int | None = None
+        self._wheel_forward = True
 
     # -- lifecycle -------------------------------------------------------------------------
     @classmethod
@@ -170,16 +172,39 @@ class Gonioreflectometer:
         self.lamp.set_shutter(True)
         self.lamp.set_channel(None)
 
-    def configure(self, integration_time: float | None = None, gain_range: int | str = "auto") -> None:
-        """Detector settings (kept by the driver across detector resets)."""
+    def configure(self, integration_time: float | None = None, gain_range: int | str = "auto",
+                  sequential: int | None = None) -> None:
+        """Detector settings (kept by the driver across detector resets).
+
+        ``sequential = C`` reads the C channels one filter-wheel position at a time (a
+        monochromatic detector, or readings too long for one line); None reads all at once.
+        """
         if integration_time is not None:
             self.detector.set_integration_time(float(integration_time))
         self.detector.set_gain_range(gain_range)
-        self._gain = gain_range
+        self.sequential = sequential
 
-    def prepare(self, integration_time: float | None = None, gain_range: int | str = "auto") -> None:
+    def prepare(self, integration_time: float | None = None, gain_range: int | str = "auto",
+                sequential: int | None = None) -> None:
         """:meth:`home`, :meth:`light` and :meth:`configure` in one call."""
-        self._attempt("prepare", lambda: (self.home(), self.light(), self.configure(integration_time, gain_range)))
+        self._attempt("prepare", lambda: (self.home(), self.light(),
+                                          self.configure(integration_time, gain_range, sequential)))
+
+    def read_channels(self) -> object:
+        """One reading of every channel at the present pose (driver :class:`drivers.Reading`).
+
+        Sequentially, the wheel visits the channels in alternating order (serpentine), so
+        consecutive poses share the wheel position between them.
+        """
+        if not self.sequential:
+            return self.detector.read()
+        order = range(self.sequential) if self._wheel_forward else range(self.sequential - 1, -1, -1)
+        parts = {}
+        for k in order:
+            self.lamp.set_channel(k)
+            parts[k] = self.detector.read()
+        self._wheel_forward = not self._wheel_forward
+        return _joined([parts[k] for k in range(self.sequential)], first=parts[order[0]])
 
     # -- motion and readings ---------------------------------------------------------------
     def move(self, pose: Sequence[float]) -> None:
@@ -198,7 +223,7 @@ class Gonioreflectometer:
 
         def once() -> Measurement:
             self.move(pose)
-            reading = self.detector.read()
+            reading = self.read_channels()
             if "DARK" in reading.flags:
                 raise _Dark()
             return _measurement(pose, reading, retried)
@@ -283,6 +308,15 @@ class Gonioreflectometer:
 
 class _Dark(Exception):
     """A reading came back dark: the lamp is off (it reset)."""
+
+
+def _joined(parts: list, first) -> object:
+    """One all-channel reading from single-channel readings (in channel order)."""
+    from dataclasses import replace
+
+    return replace(first, value=tuple(p.value[0] for p in parts), uncertainty=tuple(p.uncertainty[0] for p in parts),
+                   gain_range=tuple(p.gain_range[0] for p in parts),
+                   flags=tuple(sorted({f for p in parts for f in p.flags})))
 
 
 def _measurement(pose: Pose, reading, retried: bool) -> Measurement:

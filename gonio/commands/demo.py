@@ -1,7 +1,8 @@
 """``gonio demo``: the whole system end to end in under a minute.
 
 Serves the embedded mock instrument on ptys, runs a small isotropic half/difference
-campaign (MERL layout, coarse) on a gold GGX microfacet sample through the serial drivers,
+campaign (MERL layout, coarse) on a gold GGX microfacet sample (RGB: 700, 546.1, 435.8 nm,
+read through the lamp's filter wheel one channel at a time) through the serial drivers,
 logs every reading to ``demo.h5``, grids them into a table in the same file, writes an EXR
 preview (``demo_preview.exr``: hemispheres for θi = 0, 30, 60, 80°) and prints the summary:
 readings, blind poses, instrument time, wall time, bytes and the table's error against the
@@ -21,9 +22,9 @@ DEMO = {
     "name": "demo: gold GGX, isotropic half/difference grid",
     "seed": 0,
     "sample": {"model": "microfacet", "distribution": "ggx", "alpha": 0.25,
-               "fresnel": {"conductor": {"material": "Au", "wavelengths_nm": [550.0]}}},
+               "fresnel": {"conductor": {"material": "Au"}}},
     "plan": {"kind": "half_diff", "n_theta_h": 8, "n_theta_d": 8, "n_phi_d": 8, "order": "scheduled"},
-    "detector": {"integration_time_s": 0.05},
+    "detector": {"integration_time_s": 0.05, "read": "sequential"},
     "output": {"file": "demo.h5", "exr": "demo_preview.exr"},
 }
 

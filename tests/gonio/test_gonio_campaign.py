@@ -7,7 +7,6 @@ Grids are small and the mock runs at time scale 0 so the module stays well under
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -19,7 +18,7 @@ from gonio.motion import MotionModel
 from gonio.plans import Symmetry, cover, expected_count
 from gonio.poses import directions, pose_distance
 from gonio.scene import parse_scene
-from gonio_campaign_helpers import DEG, error_bound, make_campaign, watchdog  # noqa: F401
+from gonio_campaign_helpers import error_bound, make_campaign, watchdog  # noqa: F401
 from sim.instrument import InstrumentConfig
 from tables.metrics import cosine_weighted_rel_rmse
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION, CampaignReader

@@ -20,7 +20,6 @@ import time
 from collections import Counter
 
 import numpy as np
-import pytest
 
 import tables
 from gonio.campaign import run_campaign
