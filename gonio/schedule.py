@@ -111,7 +111,7 @@ def optimize(
     if not (budget_s >= 0.0) or not isinstance(k, int) or k < 1:
         raise PlanError(f"budget_s must be >= 0 s and k an integer >= 1; got {budget_s!r}, {k!r}")
     axis = sweep_axis(P, m)
-    neigh = tour.neighbours(P, min(k, n - 1), axis, *m.params)
+    neigh = candidates(P, m, min(k, n - 1))
     path = tour.nearest_neighbour(P, neigh, axis, *m.params)
     pos = np.empty_like(path)
     pos[path] = np.arange(n)
@@ -121,6 +121,26 @@ def optimize(
         _, done = tour.improve(P, neigh, path, pos, queue, inq, state, *m.params, 2000)
         moves += int(done)
     return path[1:] - 1, moves
+
+
+#: Above this many poses the candidate lists come from a KD-tree instead of the exact sweep.
+EXACT_NEIGHBOURS_MAX = 20_000
+
+
+def candidates(P: Array, model: MotionModel, k: int) -> NDArray[np.int64]:
+    """Candidate neighbour lists ``(n, k)`` for the local search, nearest first under s.
+
+    Exact (:func:`gonio.tour.neighbours`) up to :data:`EXACT_NEIGHBOURS_MAX` rows; beyond,
+    the 2k nearest in the Chebyshev distance of the coordinates divided by the axis speeds
+    (a KD-tree; the same order as s when all axes have equal figures), re-ranked by s.
+    """
+    if len(P) <= EXACT_NEIGHBOURS_MAX:
+        return tour.neighbours(P, k, sweep_axis(P, model), *model.params)
+    from scipy.spatial import cKDTree
+
+    scaled = P / model.speed
+    _, near = cKDTree(scaled).query(scaled, k=min(2 * k + 1, len(P)), p=np.inf)
+    return tour.rerank(P, np.ascontiguousarray(near, dtype=np.int64), k, *model.params)
 
 
 def lower_bound(poses: ArrayLike, model: MotionModel | None = None, start: Pose | None = None) -> float:
@@ -201,4 +221,4 @@ class Scheduler:
         return optimize(poses, self.model, start, self.budget_s, self.k)[0]
 
 
-__all__ = ["plan_order", "serpentine", "optimize", "lower_bound", "schedule", "Schedule", "Scheduler"]
+__all__ = ["plan_order", "serpentine", "candidates", "optimize", "lower_bound", "schedule", "Schedule", "Scheduler"]

@@ -92,6 +92,25 @@ def neighbours(P, k, axis, speed, accel, settle, backlash, comp):
 
 
 @njit(**JIT)
+def rerank(P, candidates, k, speed, accel, settle, backlash, comp):
+    """The ``k`` nearest under s among each row's ``candidates`` ``(n, m)``: ``-> (n, k)``.
+
+    Entries equal to the row itself or out of range (a KD-tree's "missing") are skipped;
+    unfilled slots are -1.
+    """
+    n = P.shape[0]
+    out = np.empty((n, k), dtype=np.int64)
+    for i in range(n):
+        best_d = np.full(k, np.inf)
+        best_j = np.full(k, -1, dtype=np.int64)
+        for j in candidates[i]:
+            if 0 <= j < n and j != i:
+                _insert(sym_time(P, i, j, speed, accel, settle, backlash, comp), j, best_d, best_j)
+        out[i] = best_j
+    return out
+
+
+@njit(**JIT)
 def nearest_neighbour(P, neigh, axis, speed, accel, settle, backlash, comp):
     """Greedy path from row 0: always to the nearest unvisited row, ``-> tour (n,)``.
 

@@ -28,11 +28,11 @@ Plan = Generator[Message, Any, "Measured"]
 
 
 def instrument_blind_reason(poses: NDArray[np.float64]) -> NDArray[np.str_]:
-    """:func:`sim.instrument.geometry.blind_reason` with the default instrument configuration.
+    """:func:`sim.instrument.blind_reason` with the default instrument configuration.
 
     Bind another configuration with ``functools.partial(blind_reason, config=cfg)``.
     """
-    from sim.instrument.geometry import blind_reason
+    from sim.instrument import blind_reason
 
     return blind_reason(poses)
 

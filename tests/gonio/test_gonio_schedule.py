@@ -144,3 +144,16 @@ def test_adaptive_plan_is_scheduled_per_batch():
     m = MotionModel.from_config()
     assert sorted(map(tuple, sched[1].poses)) == sorted(map(tuple, plain[1].poses))
     assert m.path_time(sched[1].poses) < m.path_time(plain[1].poses)
+
+
+def test_kd_tree_candidates_match_the_exact_lists_for_equal_axes(monkeypatch):
+    import gonio.schedule as sched
+
+    m = MotionModel.from_config()
+    P = random_poses(400, seed=9)
+    exact = sched.candidates(P, m, 6)
+    monkeypatch.setattr(sched, "EXACT_NEIGHBOURS_MAX", 100)
+    approx = sched.candidates(P, m, 6)
+    c = _full_matrix(P, m)
+    rows = np.arange(len(P))[:, None]
+    np.testing.assert_allclose(c[rows, approx], c[rows, exact], rtol=1e-12)
