@@ -143,3 +143,22 @@ def test_locate_axis_and_errors():
         Axis("bad", np.array([0.0, 0.0]))
     with pytest.raises(GridError, match="period"):
         Axis("bad", np.array([0.0, 5.0]), period=4.0)
+
+
+def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
+    """Big tables take the cell-sorted path; one thread takes the serial compile."""
+    from tables.interpolate import set_threads
+    from tables.param import halfdiff3
+
+    p = halfdiff3(30, 60, 120)  # 5.2 MB of values: above the sorting threshold
+    values = _index_values(p.shape, 3)
+    rng = np.random.default_rng(4)
+    q = np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], 5000) for a in p.axes])
+    ref = RegularGridInterpolator([a.nodes for a in p.axes], values)(q)
+    prev = set_threads(1)
+    try:
+        serial = interpolate(p.axes, values, q)
+    finally:
+        set_threads(prev)
+    np.testing.assert_allclose(serial, ref, rtol=0, atol=1e-12 * values.max())
+    np.testing.assert_array_equal(interpolate(p.axes, values, q), serial)

@@ -12,6 +12,8 @@ import time
 import h5py
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import tables
 from sim.brdf import Distribution, Lambertian, Microfacet
@@ -229,3 +231,19 @@ def test_hostile_table_files(tmp_path, gold_table):
         tables.save(path, gold_table)
         with tables.open(path) as tf:
             tf["silver"]
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.integers(1, 40), min_size=1, max_size=6), st.integers(1, 4))
+def test_any_batch_sequence_round_trips(tmp_path_factory, sizes, channels):
+    path = tmp_path_factory.mktemp("prop") / "c.h5"
+    with CampaignStore.create(path, channels, chunk_rows=16) as s:
+        total = 0
+        for k, n in enumerate(sizes):
+            assert s.append(new_batch(n, channels, value=np.full((n, channels), float(k)))) == total
+            total += n
+    with CampaignReader(path) as r:
+        rows = r.readings()
+    assert rows.shape[0] == total and verified_prefix(rows) == total
+    np.testing.assert_array_equal(rows["batch"], np.repeat(np.arange(len(sizes)), sizes))
+    np.testing.assert_array_equal(rows["value"][:, 0], np.repeat(np.arange(len(sizes), dtype=float), sizes))
