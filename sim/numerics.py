@@ -8,6 +8,8 @@ vectorized).  Scalar helpers are inlined into the kernels that call them.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
+from typing import Iterator
 
 import numba
 import numpy as np
@@ -17,6 +19,26 @@ JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 njit = numba.njit
 prange = numba.prange
+
+
+#: Below this many rows a parallel kernel runs on the calling thread only: waking the
+#: thread pool costs more than the work (measured: 49 µs vs 1.4 ms per single-pair eval on a
+#: loaded 2-core machine).
+SERIAL_BELOW_ROWS = 4096
+
+
+@contextmanager
+def threads_for(rows: int) -> Iterator[None]:
+    """Run the enclosed ``prange`` kernels on one thread when ``rows`` is small."""
+    current = numba.get_num_threads()
+    if rows >= SERIAL_BELOW_ROWS or current == 1:
+        yield
+        return
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(current)
 
 
 @njit(inline="always", **JIT)

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.errors import DirectionError, ParameterError
-from sim.numerics import first_invalid_direction
+from sim.numerics import first_invalid_direction, threads_for
 
 #: Directions may be off unit length by at most this much (float32 input within it is fine).
 UNIT_TOLERANCE = 1e-5
@@ -40,7 +40,8 @@ def as_directions(w: ArrayLike, name: str) -> NDArray[np.float64]:
     if arr.ndim == 0 or arr.shape[-1] != 3:
         raise DirectionError(f"{name} must have shape (..., 3); got shape {arr.shape}")
     flat = np.ascontiguousarray(arr).reshape(-1, 3)
-    bad = first_invalid_direction(flat, UNIT_TOLERANCE)
+    with threads_for(flat.shape[0]):
+        bad = first_invalid_direction(flat, UNIT_TOLERANCE)
     if bad >= 0:
         index = [int(i) for i in np.unravel_index(bad, arr.shape[:-1])] if arr.ndim > 1 else []
         v = flat[bad]
@@ -90,14 +91,21 @@ def eval_pairs(
         ) from None
     out = np.empty(shape + (channels,), dtype=np.float64)
     rows = out.reshape(-1, channels)
+    with threads_for(rows.shape[0]):
+        _feed(kernel, wi, wo, shape, rows)
+    return out
+
+
+def _feed(kernel: Callable[[NDArray, NDArray, NDArray], None], wi: NDArray, wo: NDArray,
+          shape: tuple[int, ...], rows: NDArray) -> None:
+    """Call ``kernel`` on contiguous rows: directly when shapes agree, else in gathered chunks."""
     if wi.shape == wo.shape:
         kernel(np.ascontiguousarray(wi).reshape(-1, 3), np.ascontiguousarray(wo).reshape(-1, 3), rows)
-        return out
+        return
     total = rows.shape[0]
     for start in range(0, total, CHUNK_ROWS):
         index = np.arange(start, min(start + CHUNK_ROWS, total))
         kernel(_gather(wi, shape, index), _gather(wo, shape, index), rows[start : start + index.size])
-    return out
 
 
 class BRDF:

@@ -46,7 +46,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, njit, prange, threads_for
 
 #: Radial panel edges of the graded aperture rule, as fractions of the ray's extent.
 PANEL_EDGES = np.concatenate([[0.0], 4.0 ** -np.arange(10, -1, -1.0)])
@@ -155,7 +155,8 @@ def cap_rule(n_radial: int, n_azimuth: int) -> tuple[NDArray, NDArray, NDArray]:
 def cap_points(centers: NDArray, half_angle: float, u: NDArray, psi: NDArray) -> NDArray:
     """Directions ``(M, K, 3)`` at cap reference nodes around ``centers`` ``(M, 3)``."""
     out = np.empty((centers.shape[0], u.shape[0], 3))
-    _cap_points(np.ascontiguousarray(centers), float(half_angle), u, psi, out)
+    with threads_for(out.shape[0]):
+        _cap_points(np.ascontiguousarray(centers), float(half_angle), u, psi, out)
     return out
 
 
@@ -200,7 +201,8 @@ def _graded_rule(sample, wi: NDArray, wo: NDArray, beam: float, aperture: float,
     centers = np.ascontiguousarray(np.repeat(wo, kb, axis=0))
     dirs = np.empty((n * kb, npts, 3))
     w = np.empty((n * kb, npts))
-    _graded_points(flat_rays, centers, float(aperture), nodes, weights, n_psi, PANEL_EDGES, dirs, w)
+    with threads_for(dirs.shape[0]):
+        _graded_points(flat_rays, centers, float(aperture), nodes, weights, n_psi, PANEL_EDGES, dirs, w)
     f = _evaluate(sample, np.ascontiguousarray(np.broadcast_to(flat_rays[:, None], dirs.shape)), dirs)
     inner = (f * w[..., None]).sum(axis=1).reshape(n, kb, -1)
     return (inner * wb[None, :, None]).sum(axis=1), kb * npts

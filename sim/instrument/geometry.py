@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.instrument.config import InstrumentConfig
 from sim.instrument.errors import UnreachablePoseError, angle_text
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, njit, prange, threads_for
 
 #: Reason names by code (code 0 = reachable).
 BLIND_REASONS = (
@@ -133,7 +133,8 @@ def blind_code(pose: ArrayLike, config: InstrumentConfig | None = None, strict: 
     limits = _limits(cfg)
     flat = np.ascontiguousarray(p.reshape(-1, 4))
     out = np.empty(flat.shape[0], dtype=np.int8)
-    _blind_rows(flat, limits, bool(strict), out)
+    with threads_for(flat.shape[0]):
+        _blind_rows(flat, limits, bool(strict), out)
     return out.reshape(p.shape[:-1])
 
 
@@ -191,7 +192,8 @@ def sample_directions(pose: NDArray, rotation: NDArray, config: InstrumentConfig
     (without the range test: see :func:`blind_code` with ``strict=False``)."""
     n = pose.shape[0]
     wi, wo, code = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.int8)
-    _sample_rows(np.ascontiguousarray(pose), np.ascontiguousarray(rotation), _limits(config), wi, wo, code)
+    with threads_for(wi.shape[0]):
+        _sample_rows(np.ascontiguousarray(pose), np.ascontiguousarray(rotation), _limits(config), wi, wo, code)
     return wi, wo, code
 
 
