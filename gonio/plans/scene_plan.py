@@ -24,7 +24,7 @@ from gonio.errors import PlanError
 from gonio.plans.core import Plan, measure_poses
 from gonio.plans.symmetry import canonical_poses
 from gonio.poses import HALF_PI, TWO_PI
-from gonio.scene import Scene, parse_scene, queries
+import gonio.scene as scenes  # a module import: gonio.scene imports gonio.plans.symmetry
 
 Array = NDArray[np.float64]
 
@@ -98,10 +98,10 @@ class Coverage:
         return len(self.poses) / self.full_count
 
 
-def cover(scene: Scene, tolerance: float | None = None) -> Coverage:
+def cover(scene: "scenes.Scene", tolerance: float | None = None) -> Coverage:
     """The :class:`Coverage` of a scene's queries at ``tolerance`` (rad; default the scene's)."""
     grid = RingGrid(scene.tolerance if tolerance is None else tolerance)
-    q = canonical_poses(queries(scene), scene.symmetry) if len(scene.points) else np.zeros((0, 4))
+    q = canonical_poses(scenes.queries(scene), scene.symmetry) if len(scene.points) else np.zeros((0, 4))
     ri, ci = grid.cells(q[:, 0], q[:, 1])
     ro, co = grid.cells(q[:, 2], q[:, 3])
     keys = np.stack([ri, ci, ro, co], axis=1)
@@ -113,9 +113,9 @@ def cover(scene: Scene, tolerance: float | None = None) -> Coverage:
     return Coverage(q, np.stack([ti, pi_, to, po], axis=1), answer.reshape(-1), full, grid.tolerance)
 
 
-def scene_plan(scene: Scene | Mapping[str, Any], *, tolerance: float | None = None, **options: Any) -> Plan:
+def scene_plan(scene: "scenes.Scene | Mapping[str, Any]", *, tolerance: float | None = None, **options: Any) -> Plan:
     """Measure the poses a scene needs (:func:`cover`); ``scene`` may be its TOML table."""
-    parsed = scene if isinstance(scene, Scene) else parse_scene(scene)
+    parsed = scene if isinstance(scene, scenes.Scene) else scenes.parse_scene(scene)
     return (yield from measure_poses(cover(parsed, tolerance).poses, **options))
 
 

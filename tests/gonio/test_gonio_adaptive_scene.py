@@ -148,3 +148,12 @@ def test_ring_grid_cell_centre_is_within_tolerance(tol_deg, theta, phi):
     c = spherical_to_cartesian(tc[0], pc[0])
     assert math.acos(min(1.0, float(np.dot(w, c)))) <= tol_deg * D + 1e-12
     assert grid.step <= tol_deg * D
+
+
+@pytest.mark.parametrize("module", ["gonio.scene", "gonio.plans", "gonio.schedule"])
+def test_modules_import_on_their_own(module):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
