@@ -269,9 +269,24 @@ def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any
             yield gonio, (np.asarray(ref) if ref else rig.reference_fr()), rig.exchange
 
 
-def run_campaign(campaign: Campaign, *, resume: bool = False, progress: bool = True, stream: TextIO | None = None,
+def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = True, stream: TextIO | None = None,
                  stop: threading.Event | None = None) -> Summary:
-    """Run (or resume) a checked campaign; returns its :class:`Summary` (``paused`` if stopped)."""
+    """Run (or resume) a checked campaign; returns its :class:`Summary` (``paused`` if stopped).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        From :func:`gonio.campaign_file.load_campaign` or ``check_campaign``.
+    resume : bool
+        Continue the output file's log (replaying it into the plan); a missing file starts fresh.
+    progress : bool or progress bar
+        Show a tqdm bar on ``stream`` (ETA in instrument time), or pass any object with
+        tqdm's ``update``/``set_postfix_str``/``close``/``n``/``total``.
+    stream : text file
+        Where the bar goes (default stderr).
+    stop : threading.Event, optional
+        Set it to pause after the current reading (SIGINT does it from the main thread).
+    """
     stream = stream if stream is not None else sys.stderr
     stop = stop or threading.Event()
     wall0 = time.monotonic()
@@ -280,7 +295,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: bool = T
     with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as (gonio, ref, swap):
         det = spec.get("detector", {})
         gonio.prepare(det.get("integration_time_s", 0.05), det.get("gain_range", "auto"), sequential_channels(campaign))
-        bar = _progress(progress, count_measures(campaign), stream)
+        bar = progress if hasattr(progress, "update") else _progress(bool(progress), count_measures(campaign), stream)
         session = Session(gonio, log, campaign, ref, swap, stop, bar)
         try:
             with sigint_pauses(stop):

@@ -137,3 +137,50 @@ def test_ctrl_c_pauses_cleanly_and_resume_finishes(tmp_path):
     stdout, stderr = final.communicate(timeout=90)
     assert final.returncode == 0, stderr
     assert f"({paused_rows - 6} replayed from the log)" in stdout  # 6 calibration rows
+
+
+def test_pause_from_the_api_and_resume_with_a_scheduled_order(tmp_path):
+    """Replay is by pose: a resumed batch the scheduler orders differently still gets every
+    logged reading back once, and only the missing ones are measured."""
+    import threading
+
+    from gonio_campaign_helpers import make_campaign
+
+    plan = {**PLAN, "order": "scheduled", "batch_size": 40}
+    campaign = make_campaign(tmp_path, "sched", plan=plan)
+    stop = threading.Event()
+
+    class StopAfter:  # a progress sink that asks for a pause after 20 readings
+        n, total = 0, None
+
+        def update(self, k):
+            self.n += k
+            if self.n >= 20:
+                stop.set()
+
+        def set_postfix_str(self, *a, **k):
+            pass
+
+        def close(self):
+            pass
+
+    first = run_campaign(campaign, stop=stop, progress=StopAfter())
+    assert first.paused and first.readings == 20
+    second = run_campaign(campaign, resume=True, progress=False)
+    assert not second.paused and second.replayed == 20
+    with CampaignReader(str(campaign.output)) as r:
+        rows = r.readings()
+    meas = rows[(rows["flags"] & FLAG_CALIBRATION) == 0]
+    assert Counter(pose_key(p) for p in meas["commanded"]) == _planned_poses(campaign)
+
+
+def test_resume_refuses_a_changed_campaign(tmp_path, capsys):
+    from gonio.cli import main
+
+    toml = _write(tmp_path, "changed")
+    campaign = load_campaign(toml)
+    run_campaign(campaign, progress=False)
+    text = open(toml).read().replace("n_theta_h = 5", "n_theta_h = 4")
+    open(toml, "w").write(text)
+    assert main(["run", toml, "--resume", "--no-progress"]) == 1
+    assert "different campaign spec" in capsys.readouterr().err
