@@ -77,8 +77,8 @@ G_WEIGHTS[1::2] = np.concatenate([_WG[:-1], _WG[::-1]])
 GL_ORDER = 10
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(GL_ORDER)
 #: Breakpoints in t = θ/θmax: graded toward 0 (ratio 3, down to 1e-9) and toward 1 (ratio 4,
-#: down to 4e-3 from the horizon).
-_T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 5)]))
+#: down to 1.5e-5 from the horizon, the boundary layer of the masking term at grazing incidence).
+_T_BREAKS = np.unique(np.concatenate([[0.0, 1.0], 3.0 ** -np.arange(1, 20), 1.0 - 4.0 ** -np.arange(1, 9)]))
 #: Number of sub-panels a φ panel is split into when its error estimate is too large.
 SPLIT = 4
 #: Refinement rounds at most (each refines every panel above its share of the tolerance).
@@ -230,7 +230,9 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
         scale = np.maximum(np.abs(total), 1e-14)
         norm_err = (err / scale).max(axis=1)
         refine = norm_err > 0.5 * rtol / lo.size
-        if not (norm_err.sum() > rtol) or lo.size >= max_panels or not refine.any():  # NaN stops too
+        # Stop when converged (NaN stops too), or before exceeding the panel budget: at the
+        # quadrature's noise floor (~1e-9 relative) more panels would not help.
+        if not (norm_err.sum() > rtol) or SPLIT * int(refine.sum()) > max_panels or not refine.any():
             return np.maximum(total, 0.0) if np.all(np.isfinite(total)) else total
         done = done + kron[~refine].sum(axis=0)
         lo_r, hi_r = lo[refine], hi[refine]
@@ -239,7 +241,7 @@ def _albedo_one(brdf: BRDF, wi: Array, rtol: float, max_panels: int) -> Array:
     return np.maximum(done + kron[refine].sum(axis=0), 0.0)
 
 
-def albedo(brdf: BRDF, wi: ArrayLike, rtol: float = 1e-7, max_panels: int = 4096) -> Array:
+def albedo(brdf: BRDF, wi: ArrayLike, rtol: float = 1e-7, max_panels: int = 1024) -> Array:
     """Directional albedo ρ(wi) = ∫ f_r(wi, wo) cosθo dωo of a BRDF (dimensionless).
 
     Parameters
@@ -252,7 +254,8 @@ def albedo(brdf: BRDF, wi: ArrayLike, rtol: float = 1e-7, max_panels: int = 4096
         Target relative error of the adaptive azimuthal integration (default 1e-7); the
         polar rule is fixed and accurate to ~1e-8 for lobes of any width.
     max_panels : int
-        Cap on the number of azimuthal panels per incidence.
+        Cap on the azimuthal panels evaluated in one refinement round (each costs 15 x ~300
+        evaluations); when reached, the current estimate is returned.
 
     Returns
     -------
