@@ -142,12 +142,13 @@ def codec_cases() -> list[tuple[str, object]]:
     basis = build_basis(training_brdfs(n_analytic=10), halfdiff3(12, 12, 16), n_components=8)
     configs = [("lossless", {}), ("quantized", {"mode": "log-u16"}), ("quantized", {"mode": "float16"}),
                ("quantized", {"mode": "mantissa", "bits": 8}), ("lowrank", {"rank": 4}),
+               ("lowrank", {"rank": 4, "c_floor": 1e-3}),
                ("pca", {"basis": basis}), ("fit", {"model": "ggx", "max_cells": 2000})]
     cases = []
     for src_name, brdf in sources.items():
         table = Table(param, brdf.eval(wi, wo).reshape(param.shape + (3,)))
         for codec, kw in configs:
-            tag = kw.get("mode", kw.get("model", ""))
+            tag = kw.get("mode", kw.get("model", "c_floor" if "c_floor" in kw else ""))
             cases.append((f"{codec}{'-' + tag if tag else ''} [{src_name}]", encode(table, codec, **kw)))
     return cases
 

@@ -97,11 +97,16 @@ class LowRankTable(EncodedTable):
     def mapping(self) -> str:
         return str(self.params.get("mapping", "log"))
 
+    @property
+    def c_floor(self) -> float:
+        return float(self.params.get("c_floor", 0.0))
+
     def forward(self, values: NDArray, cos: NDArray) -> NDArray[np.float64]:
         """The codec's mapping ℓ of values ``(M, C)`` with c = cosθi cosθo ``(M, 1)``."""
-        return _forward(values, cos, self._eps, self.mapping)
+        return _forward(values, _floored(cos, self.c_floor), self._eps, self.mapping)
 
     def _inverse(self, log_v: NDArray, cos: NDArray) -> NDArray[np.float64]:
+        cos = _floored(cos, self.c_floor)
         w = np.maximum(np.exp(log_v) - self._eps, 0.0)
         if self.mapping == "cos-log":
             w = np.where(cos > 0.0, w / np.where(cos > 0.0, cos, 1.0), 0.0)
@@ -131,18 +136,23 @@ def _cosines(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
     return (np.clip(wi[..., 2], 0.0, None) * np.clip(wo[..., 2], 0.0, None))[..., None]
 
 
+def _floored(cos: NDArray, floor: float) -> NDArray[np.float64]:
+    """c raised to at least ``floor`` where positive (0 stays 0: below the horizon)."""
+    return np.where(cos > 0.0, np.maximum(cos, floor), 0.0) if floor > 0.0 else cos
+
+
 def _forward(values: NDArray, cos: NDArray, e: NDArray, mapping: str) -> NDArray[np.float64]:
     w = np.maximum(values, 0.0) * (cos if mapping == "cos-log" else 1.0)
     return np.log(w + e)
 
 
-def _log_matrix(table: Table, split: int, eps: float, mapping: str):
+def _log_matrix(table: Table, split: int, eps: float, mapping: str, c_floor: float):
     values, mask = dense_values(table)
     keep = mask & above_horizon(table.param)
     if not keep.any():
         raise CodecError("the table has no valid above-horizon cell to factor")
     wi, wo = node_directions(table.param)
-    cos = _cosines(wi, wo).reshape(table.param.shape + (1,))
+    cos = _floored(_cosines(wi, wo), c_floor).reshape(table.param.shape + (1,))
     weighted = np.maximum(values, 0.0) * (cos if mapping == "cos-log" else 1.0)
     e = eps * channel_scale(weighted, keep)
     # masked and below-horizon nodes (c = 0) take the ℓ of their nearest kept node
@@ -171,7 +181,7 @@ def truncated_svd(mat: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
 
 
 def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = None, split: int = 2,
-                   eps: float = 1e-2, mapping: str = "cos-log") -> LowRankTable:
+                   eps: float = 1e-2, mapping: str = "cos-log", c_floor: float = 0.0) -> LowRankTable:
     """Factor ``table`` to rank ``rank`` (or the smallest rank whose bound is <= ``tol`` nats).
 
     Parameters
@@ -189,6 +199,11 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
         ℓ = ln(f c + ε) with c = cosθi cosθo (default; the cosine weighting of Nielsen et
         al. 2015, Eq. 4, which keeps the huge grazing values of measured data from taking
         the rank budget), or ℓ = ln(f + ε).
+    c_floor : float
+        ``cos-log`` only: c is raised to at least this.  Decoding divides by c, which
+        amplifies the log error by ε/c at grazing angles (θ > 80°, outside the metrics); a
+        floor of 1e-3 keeps grazing albedos near the source's at some cost in the
+        cosine-weighted error of measured data (0.035 -> 0.086 on a felt at rank 12).
     """
     ndim = table.param.ndim
     if not 1 <= split < ndim:
@@ -197,7 +212,9 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
         raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
     if mapping not in ("cos-log", "log"):
         raise CodecError(f"mapping must be 'cos-log' or 'log'; got {mapping!r}")
-    mat, e, mask, keep = _log_matrix(table, split, eps, mapping)
+    if not 0.0 <= c_floor <= 1.0:
+        raise CodecError(f"c_floor must lie in [0, 1]; got {c_floor!r}")
+    mat, e, mask, keep = _log_matrix(table, split, eps, mapping, float(c_floor))
     with single_threaded():
         u, s, vt, energy = truncated_svd(mat)
     n_keep = int(keep.sum())
@@ -216,7 +233,7 @@ def encode_lowrank(table: Table, rank: int | None = None, tol: float | None = No
     row_norm = float(np.sqrt((g.astype(np.float64) ** 2).sum(axis=1)).max())
     col_norm = float(np.sqrt((h.astype(np.float64) ** 2).sum(axis=1)).max())
     bound = float(tail[rank]) + 3.0 * FLOAT32_EPS * row_norm * col_norm * math.sqrt(rank)
-    params = {"rank": int(rank), "split": int(split), "eps": float(eps), "mapping": mapping,
+    params = {"rank": int(rank), "split": int(split), "eps": float(eps), "mapping": mapping, "c_floor": float(c_floor),
               "rms_log_bound": bound}
     enc = LowRankTable(table.param, table.channels, table.method, params)
     enc._g = g.reshape(shape[:split] + (rank,))

@@ -22,10 +22,11 @@ def _log_errors(table, enc):
 
 
 @pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("rank,mapping", [(1, "cos-log"), (4, "log"), (12, "cos-log")])
-def test_lowrank_meets_its_rms_log_bound(case, rank, mapping):
+@pytest.mark.parametrize("rank,mapping,c_floor", [(1, "cos-log", 0.0), (4, "log", 0.0), (12, "cos-log", 0.0),
+                                                  (6, "cos-log", 1e-3)])
+def test_lowrank_meets_its_rms_log_bound(case, rank, mapping, c_floor):
     table = case_table(case)
-    enc = encode(table, "lowrank", rank=rank, mapping=mapping)
+    enc = encode(table, "lowrank", rank=rank, mapping=mapping, c_floor=c_floor)
     err = _log_errors(table, enc)
     assert np.sqrt(np.mean(err ** 2)) <= enc.log_bound()
     assert enc.rank == rank
