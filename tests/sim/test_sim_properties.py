@@ -265,3 +265,16 @@ def test_energy_check():
 def test_albedo_of_a_nan_model_is_nan_not_a_hang():
     rho = albedo(_Skewed("nan"), [0.0, 0.0, 1.0])
     assert math.isnan(rho[0])
+
+
+def test_near_delta_grazing_scale_invariance():
+    """For α, cosθi -> 0 a GGX albedo depends only on α / cosθi (the configuration is
+    self-similar under scaling of slopes), so α = 1e-6 at cosθi = 1.745e-6 must match α = 1e-3 at
+    cosθi = 1.745e-3 (both 0.904932...); the cut by the horizon runs through the lobe here."""
+    mu = math.cos(math.radians(89.9999))
+    tiny = albedo(ggx(1e-6), [math.sqrt(1 - mu * mu), 0.0, mu])[0]
+    mu3 = 1e3 * mu
+    small = albedo(ggx(1e-3), [math.sqrt(1 - mu3 * mu3), 0.0, mu3])[0]
+    assert tiny == pytest.approx(small, abs=2e-6)
+    assert 0.9 < tiny < 0.91
+    assert albedo(ggx(1e-6), [1.0, 0.0, math.cos(math.pi / 2)])[0] == pytest.approx(1.0, abs=1e-6)  # α/μ -> ∞
