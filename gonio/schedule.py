@@ -83,7 +83,7 @@ def serpentine(poses: ArrayLike, bins: int | None = None) -> Index:
 
 def optimize(
     poses: ArrayLike, model: MotionModel | None = None, start: Pose | None = None,
-    budget_s: float = 5.0, k: int = 10,
+    budget_s: float | None = 5.0, k: int = 10,
 ) -> tuple[Index, int]:
     """Nearest neighbour + 2-opt/Or-opt order from ``start`` (default the home pose).
 
@@ -92,8 +92,11 @@ def optimize(
     poses : array_like, shape (N, 4)
     model : MotionModel, optional
         Default :meth:`MotionModel.from_config` of the default instrument.
-    budget_s : float
+    budget_s : float or None
         Wall-time budget of the local search (s); it stops earlier at a local optimum.
+        None runs to the local optimum: the order is then a deterministic function of the
+        poses and the start (what an exact replay on resume needs; with a budget the
+        order can depend on the machine's speed when the budget cuts the search).
     k : int
         Candidate neighbours per pose.
 
@@ -108,15 +111,15 @@ def optimize(
     n = len(P)
     if n <= 2:
         return np.arange(n - 1), 0
-    if not (budget_s >= 0.0) or not isinstance(k, int) or k < 1:
-        raise PlanError(f"budget_s must be >= 0 s and k an integer >= 1; got {budget_s!r}, {k!r}")
+    if (budget_s is not None and not budget_s >= 0.0) or not isinstance(k, int) or k < 1:
+        raise PlanError(f"budget_s must be None or >= 0 s and k an integer >= 1; got {budget_s!r}, {k!r}")
     axis = sweep_axis(P, m)
     neigh = candidates(P, m, min(k, n - 1))
     path = tour.nearest_neighbour(P, neigh, axis, *m.params)
     pos = np.empty_like(path)
     pos[path] = np.arange(n)
     queue, inq, state = path.copy(), np.ones(n, dtype=np.bool_), np.array([0, n], dtype=np.int64)
-    moves, deadline = 0, time.perf_counter() + budget_s
+    moves, deadline = 0, time.perf_counter() + (np.inf if budget_s is None else budget_s)
     while state[1] > 0 and time.perf_counter() < deadline:
         _, done = tour.improve(P, neigh, path, pos, queue, inq, state, *m.params, 2000)
         moves += int(done)
@@ -195,7 +198,7 @@ class Schedule:
 
 def schedule(
     poses: ArrayLike, model: MotionModel | None = None, start: Pose | None = None,
-    budget_s: float = 5.0, k: int = 10, bound: bool = True,
+    budget_s: float | None = 5.0, k: int = 10, bound: bool = True,
 ) -> Schedule:
     """Optimize the order of ``poses`` and report it against the baselines and the bound."""
     m = model or MotionModel.from_config()
@@ -211,13 +214,17 @@ def schedule(
 
 @dataclass(frozen=True)
 class Scheduler:
-    """The ``order`` callable of plans: ``Scheduler(model)(poses, start) -> permutation``."""
+    """The ``order`` callable of plans: ``Scheduler(model)(poses, start) -> permutation``.
+
+    ``budget_s`` and ``k`` as for :func:`optimize` (``budget_s=None``: deterministic).
+    """
 
     model: MotionModel | None = None
-    budget_s: float = 2.0
+    budget_s: float | None = 2.0
     k: int = 10
 
     def __call__(self, poses: Array, start: Pose | None = None) -> Index:
+        """The measuring order (N,) of ``poses`` ``(N, 4)`` from ``start`` (default home)."""
         return optimize(poses, self.model, start, self.budget_s, self.k)[0]
 
 

@@ -157,3 +157,14 @@ def test_kd_tree_candidates_match_the_exact_lists_for_equal_axes(monkeypatch):
     c = _full_matrix(P, m)
     rows = np.arange(len(P))[:, None]
     np.testing.assert_allclose(c[rows, approx], c[rows, exact], rtol=1e-12)
+
+
+def test_unbudgeted_schedule_is_deterministic_and_a_local_optimum():
+    P = random_poses(500, seed=4)
+    a = Scheduler(budget_s=None)(P)
+    b = Scheduler(budget_s=None)(P[::-1].copy())
+    m = MotionModel.from_config()
+    assert m.path_time(P[a]) == pytest.approx(m.path_time(P[::-1][b]), rel=0.03)  # same quality either way
+    np.testing.assert_array_equal(a, Scheduler(budget_s=None)(P))
+    with pytest.raises(PlanError, match="budget_s"):
+        optimize(P, m, budget_s=-1.0)
