@@ -7,7 +7,7 @@ the camera sees (n·(c - p) > 0) and a light lights (n·(l - p) > 0) queries
     wi = R (l - p)/|l - p|,   wo = R (c - p)/|c - p|,   R = rows (t, n × t, n),
 
 in its local frame (``shared/DESIGN.md``).  Shadowing between objects is ignored, which can
-only add queries.  :func:`cover` picks the measurement poses: the centres of the cells of a
+only add queries.  :func:`gonio.plans.cover` picks the measurement poses: the centres of the cells of a
 ring grid on each hemisphere, with spacing Δθ <= τ, that the queries fall in; any direction
 in a cell is within Δθ/2 + sin θ · π/n_k <= Δθ <= τ of its centre (meridian step plus
 parallel step), so every query is answered within the tolerance τ.
@@ -33,8 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gonio.errors import SceneError
-from gonio.plans.symmetry import Symmetry, canonical_poses
-from gonio.poses import HALF_PI, TWO_PI, from_directions, pose_distance
+from gonio.plans.symmetry import Symmetry
+from gonio.poses import from_directions
 from gonio.schema import Field, check
 
 Array = NDArray[np.float64]
