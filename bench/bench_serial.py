@@ -85,34 +85,37 @@ class Devices:
 
 
 #: Each figure is the best of this many bursts (the machine may be shared and noisy).
-BURSTS = 5
+BURSTS = 7
 
 
-def rate(fn: Callable[[], object], n: int) -> float:
-    """Calls per second of ``fn``: the best of :data:`BURSTS` bursts of ``n / BURSTS`` calls."""
-    for _ in range(min(50, n)):
+def warm(fn: Callable[[], object], count: int = 50) -> Callable[[], object]:
+    for _ in range(count):
         fn()
+    return fn
+
+
+def rates(fns: dict[str, Callable[[], object]], n: int) -> dict[str, float]:
+    """Calls per second of each function, best of :data:`BURSTS` bursts of ``n / BURSTS``.
+
+    The bursts of the different functions alternate, so that a load change on a shared
+    machine affects them alike.
+    """
     size = max(1, n // BURSTS)
-    best = 0.0
+    best = {name: 0.0 for name in fns}
     for _ in range(BURSTS):
-        start = time.perf_counter()
-        for _ in range(size):
-            fn()
-        best = max(best, size / (time.perf_counter() - start))
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            for _ in range(size):
+                fn()
+            best[name] = max(best[name], size / (time.perf_counter() - start))
     return best
 
 
-def raw_echo_rate(path: str, n: int) -> tuple[float, float]:
-    """Bare pty round trips per second: write a line, select/read until its newline.
-
-    Also returns the rate of the same echo through pyserial's ``write``/``read_until``.
-    """
-    import serial
-
-    port = serial.serial_for_url(path, timeout=1.0)
+def echo_functions(port) -> dict[str, Callable[[], object]]:
+    """Bare pty round trips: os.write/select/os.read, and pyserial's write/read_until."""
     fd = port.fd
 
-    def once() -> None:
+    def raw() -> None:
         os.write(fd, ECHO_LINE)
         got = b""
         while not got.endswith(b"\n"):
@@ -120,31 +123,29 @@ def raw_echo_rate(path: str, n: int) -> tuple[float, float]:
                 raise TimeoutError("echo lost")
             got += os.read(fd, 4096)
 
-    def pyserial_once() -> None:
+    def via_pyserial() -> None:
         port.write(ECHO_LINE)
         port.read_until(b"\n")
 
-    try:
-        return rate(once, n), rate(pyserial_once, n // 4)
-    finally:
-        port.close()
+    return {"raw": warm(raw), "pyserial": warm(via_pyserial)}
 
 
-def stack_rates(ports: dict[str, str], n: int, readings: int) -> dict[str, float]:
-    """Round trips per second through the drivers (checksums on)."""
-    with MotionController(ports["motion"]) as motion, Detector(ports["detector"]) as detector, Lamp(
-        ports["lamp"]
-    ) as lamp:
+def measure_all(ports: dict[str, str], n: int, readings: int) -> dict[str, float]:
+    """Every rate of one configuration, the bursts of raw echo and driver stack interleaved."""
+    import serial
+
+    with serial.serial_for_url(ports["echo"], timeout=1.0) as port, MotionController(
+        ports["motion"]
+    ) as motion, Detector(ports["detector"]) as detector, Lamp(ports["lamp"]) as lamp:
         motion.home()
         lamp.set_output(True)
         lamp.set_shutter(True)
         detector.set_integration_time(0.01)
         detector.read()
-        return {
-            "get pos": rate(motion.positions, n),
-            "FETC?": rate(detector.fetch, n),
-            "INIT+FETC?": rate(detector.read, readings),
-        }
+        fns = {**echo_functions(port), "get pos": warm(motion.positions), "FETC?": warm(detector.fetch)}
+        figures = rates(fns, n)
+        figures["INIT+FETC?"] = rates({"read": warm(detector.read, 3)}, readings)["read"]
+    return figures
 
 
 def wire_bytes(ports: dict[str, str]) -> dict[str, int]:
@@ -167,7 +168,8 @@ def emulated_times(n: int) -> dict[str, float]:
         motion.home()
         lamp.set_output(True)
         detector.read()
-        return {"get pos": 1.0 / rate(motion.positions, n), "FETC?": 1.0 / rate(detector.fetch, n)}
+        figures = rates({"get pos": warm(motion.positions), "FETC?": warm(detector.fetch)}, n)
+        return {name: 1.0 / value for name, value in figures.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,15 +180,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"serial benchmark: {args.n} round trips per figure, LRC checksums on, {os.cpu_count()} CPUs")
     for label, in_process in (("mock in a child process", False), ("mock in this process (thread)", True)):
         with Devices(in_process=in_process) as devices:
-            raw, via_pyserial = raw_echo_rate(devices.ports["echo"], args.n)
-            stack = stack_rates(devices.ports, args.n, args.readings)
+            got = measure_all(devices.ports, args.n, args.readings)
             sizes = wire_bytes(devices.ports)
+        raw = got["raw"]
         print(f"\n[{label}]")
         print(f"  raw pty echo ({len(ECHO_LINE)}-byte line)    {raw:9.0f} round trips/s  (os.write/select/os.read)")
-        print(f"  same echo via pyserial          {via_pyserial:9.0f} round trips/s  (write/read_until)")
+        print(f"  same echo via pyserial          {got['pyserial']:9.0f} round trips/s  (write/read_until)")
         for name in ("get pos", "FETC?"):
-            print(f"  driver+mock {name:<10s} {stack[name]:17.0f} round trips/s  ({100 * stack[name] / raw:4.0f}% of raw)")
-        print(f"  complete readings INIT+FETC? {stack['INIT+FETC?']:11.1f} readings/s (instrument cubature bound)")
+            print(f"  driver+mock {name:<10s} {got[name]:17.0f} round trips/s  ({100 * got[name] / raw:4.0f}% of raw)")
+        print(f"  complete readings INIT+FETC? {got['INIT+FETC?']:11.1f} readings/s (instrument cubature bound)")
     measured = emulated_times(min(args.n, 200))
     print(f"\n[a real {BAUD}-baud 8N1 line: 10 bits per byte, {1e6 * 10 / BAUD:.1f} us per byte]")
     for name, nbytes in sizes.items():

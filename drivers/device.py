@@ -160,7 +160,7 @@ class Device:
             No valid reply after the allowed attempts.
         """
         self.stats.requests += 1
-        tokens = tuple(str(a) for a in args)
+        tokens = tuple(map(str, args))
         last: DriverError | None = None
         for attempt in range(self.retries + 1):
             if attempt:

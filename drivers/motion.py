@@ -161,8 +161,11 @@ class MotionController(Device):
         self.call("stop")
 
     def reset(self) -> None:
-        """Reset the controller: it forgets its reference (re-home afterwards)."""
-        self.request("system", "reset", idempotent=False)
+        """Reset the controller: it forgets its reference (re-home afterwards).
+
+        A lost reply is resolved by the status flags: ``WR`` set means the reset happened.
+        """
+        self.request("system", "reset", idempotent=False, verify=lambda: "WR" in self.status().flags)
 
     def wait(self, timeout: float = 120.0) -> MotionStatus:
         """Poll until every axis is idle.

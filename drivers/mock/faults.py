@@ -88,6 +88,7 @@ class FaultInjector:
         """Replace the probabilities and reseed the generator from ``config.seed``."""
         self.config = config
         self._rng = random.Random(config.seed)
+        self._line_faults = any(getattr(config, n) > 0.0 for n in ("corrupt", "drop", "duplicate", "delay"))
 
     def fires(self, name: str) -> bool:
         """Draw whether fault ``name`` happens now (no draw when its probability is 0)."""
@@ -101,7 +102,7 @@ class FaultInjector:
 
     def corrupt(self, line: bytes) -> bytes:
         """Return ``line`` with one byte changed when ``corrupt`` fires, else unchanged."""
-        if not line or not self.fires("corrupt"):
+        if not self._line_faults or not line or not self.fires("corrupt"):
             return line
         index = self._rng.randrange(len(line))
         flipped = line[index] ^ (1 << self._rng.randrange(8))
@@ -109,6 +110,8 @@ class FaultInjector:
 
     def outgoing(self, line: bytes) -> list[tuple[float, bytes]]:
         """The (delay in seconds, bytes) sends that a reply turns into."""
+        if not self._line_faults:
+            return [(0.0, line)]
         if self.fires("drop"):
             return []
         line = self.corrupt(line)

@@ -151,14 +151,14 @@ class MotionFirmware(Firmware):
         setting = setting.lower()
         if setting == "device.id":
             return self.identity
+        if setting == "pos":  # the hot query: its tokens are cached with the positions
+            return self._memo(f"pos{req.axis}", lambda: tuple(str(self._steps()[a]) for a in axes))
         values = self._setting(setting)
         if values is None:
             raise Reject("BADCOMMAND")
         return tuple(str(values[a]) for a in axes)
 
     def _setting(self, setting: str) -> dict[str, Any] | None:
-        if setting == "pos":
-            return self._steps()
         field = STAGE_SETTINGS.get(setting)
         if field is None:
             return None

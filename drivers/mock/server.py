@@ -47,6 +47,7 @@ class Endpoint:
     discarding: bool = False
     wire_free_at: float = 0.0
     closed: bool = False
+    writing: bool = False
 
     def feed(self, data: bytes) -> list[bytes]:
         """Append received bytes; return complete lines (``b""`` marks an over-long line)."""
@@ -305,6 +306,7 @@ class MockServer:
             self._drop(ep)
             return
         del ep.tx[:sent]
-        want = selectors.EVENT_READ | (selectors.EVENT_WRITE if ep.tx else 0)
-        if self._selector.get_key(ep.fd).events != want:
-            self._selector.modify(ep.fd, want, ep)
+        if bool(ep.tx) != ep.writing:  # wait for the port to drain, or stop waiting
+            ep.writing = bool(ep.tx)
+            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if ep.writing else 0)
+            self._selector.modify(ep.fd, events, ep)

@@ -20,6 +20,21 @@ WATCHDOG_S = 90.0
 DEVICES = ("motion", "detector", "lamp")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_instrument():
+    """Run the instrument's numba kernels once, so no timed test pays their compilation."""
+    from sim.brdf import Lambertian
+    from sim.instrument import VirtualInstrument
+
+    inst = VirtualInstrument(Lambertian(0.5))
+    inst.home()
+    inst.wait()
+    inst.set_lamp(True)
+    inst.positions()
+    inst.monitor()
+    inst.measure()
+
+
 @pytest.fixture(autouse=True)
 def watchdog():
     faulthandler.dump_traceback_later(WATCHDOG_S, exit=True)

@@ -15,7 +15,7 @@ import re
 import pytest
 
 from drivers.detector import Detector
-from drivers.errors import NotHomedError, RejectedError
+from drivers.errors import DriverTimeoutError, NotHomedError, RejectedError
 from drivers.lamp import Lamp
 from drivers.motion import AXES, MotionController
 from drivers.protocol import decode_reply, decode_request
@@ -23,7 +23,8 @@ from drivers.transport import Transport
 
 PROTOCOL_MD = pathlib.Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 DEVICE_OF_ADDRESS = {1: "motion", 2: "detector", 3: "lamp"}
-TIMEOUT = 1.0
+#: Generous: these tests check content, not timing (real hardware may be slow to answer).
+TIMEOUT = 5.0
 
 
 def documented_exchanges() -> list[list[tuple[bytes, bytes]]]:
@@ -111,7 +112,10 @@ def test_documented_exchanges_replay(ports):
             for request, expected in block:
                 decode_request(request)  # the example itself is a valid frame
                 link.write(request + b"\r\n")
-                got = decode_reply(link.read_line(TIMEOUT))
+                try:
+                    got = decode_reply(link.read_line(TIMEOUT))
+                except DriverTimeoutError as exc:
+                    raise AssertionError(f"no reply to the documented {request!r}") from exc
                 want = decode_reply(expected)
                 assert same_shape(got, want), f"{request!r}: got {got}, documented {expected!r}"
 
