@@ -73,8 +73,12 @@ def chunk_shape(shape: tuple[int, ...], itemsize: int = 8) -> tuple[int, ...]:
     return (1, min(n1, shape[1])) + tuple(shape[2:])
 
 
-def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip4") -> str:
-    """Write ``table`` to ``/tables/<name>`` of an open file; returns the group path."""
+def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip4",
+                      provenance: Mapping[str, Any] | None = None) -> str:
+    """Write ``table`` to ``/tables/<name>`` of an open file; returns the group path.
+
+    ``provenance`` entries are merged over the table's own (e.g. the campaign spec and seed).
+    """
     if filter not in FILTERS:
         raise StoreError(f.filename, f"/tables/{name}", f"unknown filter {filter!r}; allowed {sorted(FILTERS)}")
     if not name or "/" in name:
@@ -99,7 +103,7 @@ def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip
     g.attrs.update({
         "parameterization": table.param.kind, "units": table.units, "channels": table.channels,
         "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "method": table.method,
-        "provenance_json": json.dumps(table.provenance, sort_keys=True, default=str),
+        "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
         "software_version": software_version(), "filter": filter,
     })
     return g.name

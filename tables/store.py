@@ -261,9 +261,14 @@ class CampaignStore:
 
     # -------------------------------------------------------------- tables
     def write_table(self, table, name: str | None = None, filter: str = "gzip4") -> str:
-        """Write a gridded :class:`tables.Table` under ``/tables/<name>``; returns the HDF5 path."""
+        """Write a gridded :class:`tables.Table` under ``/tables/<name>``; returns the HDF5 path.
+
+        The stored provenance adds the campaign spec and seed to the table's own.
+        """
         self._reopen(swmr=False)
-        group = write_table_group(self._handle(), table, name or table.name, filter)
+        camp = self._handle()["campaign"].attrs
+        extra = {"campaign_spec": json.loads(camp["spec_json"]), "seed": int(camp["seed"])}
+        group = write_table_group(self._handle(), table, name or table.name, filter, extra)
         self._handle().flush()
         return group
 

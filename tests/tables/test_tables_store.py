@@ -176,7 +176,7 @@ def test_table_round_trip_with_every_filter(tmp_path, gold_table, name):
 
 def test_lazy_table_equals_eager_and_reads_only_needed_slabs(tmp_path, gold_table):
     path = tmp_path / "lazy.h5"
-    with CampaignStore.create(path, 3) as s:
+    with CampaignStore.create(path, 3, spec={"sample": {"model": "microfacet"}}, seed=11) as s:
         s.write_table(gold_table)
     rng = np.random.default_rng(0)
     th = rng.uniform(0.05, 0.3, 300)
@@ -185,6 +185,8 @@ def test_lazy_table_equals_eager_and_reads_only_needed_slabs(tmp_path, gold_tabl
     with tables.open(path, lazy=True) as f:
         lazy = f["gold"]
         assert lazy.is_lazy
+        assert lazy.provenance["campaign_spec"] == {"sample": {"model": "microfacet"}}
+        assert lazy.provenance["seed"] == 11 and lazy.provenance["model"] == "ggx gold"
         for method in ("linear", "nearest"):
             np.testing.assert_allclose(lazy.with_method(method).eval(wi, wo),
                                        gold_table.with_method(method).eval(wi, wo), rtol=1e-13, atol=1e-15)
