@@ -25,7 +25,7 @@ import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Iterator, TextIO
+from typing import Any, Iterator, NamedTuple, TextIO
 
 import numpy as np
 
@@ -250,15 +250,25 @@ def operator_exchange(reference: bool) -> None:
     input(f"Mount {what} and press Enter to continue... ")
 
 
+class Connection(NamedTuple):
+    """What :func:`connected` yields."""
+
+    gonio: Gonioreflectometer
+    reference: Any  #: the reference standard's f_r per channel (1/sr)
+    exchange: Any  #: the sample changer (``exchange(True)`` mounts the reference)
+    wavelengths_nm: Any  #: channel wavelengths, or None
+
+
 @contextmanager
-def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any]]:
+def connected(campaign: Campaign) -> Iterator[Connection]:
     """The instrument (embedded mock or real ports), the reference's f_r and the sample changer."""
     inst = campaign.spec["instrument"]
     options = dict(timeout=inst["timeout_s"], retries=inst["retries"], max_attempts=inst["max_attempts"])
     ref = campaign.spec.get("calibration", {}).get("reference_fr") or None
     if not campaign.uses_mock:
         with Gonioreflectometer.connect(inst["ports"], **options) as gonio:
-            yield gonio, (np.asarray(ref) if ref else np.ones(1)), operator_exchange
+            yield Connection(gonio, np.asarray(ref) if ref else np.ones(1), operator_exchange,
+                             getattr(campaign.sample, "wavelengths_nm", None))
         return
     from gonio.mockrig import start_mock
 
@@ -266,7 +276,8 @@ def connected(campaign: Campaign) -> Iterator[tuple[Gonioreflectometer, Any, Any
     with start_mock(campaign.sample, seed=campaign.spec["seed"], time_scale=mock.get("time_scale", 0.0),
                     ideal=mock.get("ideal", False), faults=mock.get("faults"), baudrate=mock.get("baud") or None) as rig:
         with Gonioreflectometer.connect(rig.urls, **options) as gonio:
-            yield gonio, (np.asarray(ref) if ref else rig.reference_fr()), rig.exchange
+            yield Connection(gonio, np.asarray(ref) if ref else rig.reference_fr(), rig.exchange,
+                             tuple(float(w) for w in rig.instrument.channel_wavelengths))
 
 
 def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = True, stream: TextIO | None = None,
@@ -292,11 +303,13 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
     wall0 = time.monotonic()
     spec = campaign.spec
     summary = Summary(spec["name"], str(campaign.output))
-    with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as (gonio, ref, swap):
+    with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as link:
+        gonio, ref = link.gonio, link.reference
+        log.wavelengths_nm = link.wavelengths_nm
         det = spec.get("detector", {})
         gonio.prepare(det.get("integration_time_s", 0.05), det.get("gain_range", "auto"), sequential_channels(campaign))
         bar = progress if hasattr(progress, "update") else _progress(bool(progress), count_measures(campaign), stream)
-        session = Session(gonio, log, campaign, ref, swap, stop, bar)
+        session = Session(gonio, log, campaign, ref, link.exchange, stop, bar)
         try:
             with sigint_pauses(stop):
                 session.run()
@@ -308,7 +321,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         summary.blind, summary.recoveries = session.blind, dict(gonio.recoveries)
         _fill_counts(summary, rows, log, det.get("integration_time_s", 0.05))
         if not summary.paused:
-            _finish(summary, campaign, log, rows, ref)
+            _finish(summary, campaign, log, rows, ref, link.wavelengths_nm)
     if not summary.paused and campaign.output.exists():
         compact(campaign.output)
     summary.wall_time_s = time.monotonic() - wall0
@@ -340,11 +353,11 @@ def _fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: flo
         summary.recoveries["retried readings"] = retried
 
 
-def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any) -> None:
+def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any, wavelengths: Any) -> None:
     if log.store is None or not len(rows):
         raise CampaignError("the campaign took no readings; nothing to grid")
     spec = campaign.spec
-    table = grid_readings(rows, spec["plan"], spec["output"], ref, getattr(campaign.sample, "wavelengths_nm", None))
+    table = grid_readings(rows, spec["plan"], spec["output"], ref, wavelengths)
     table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})
     log.store.write_table(table, spec["output"]["table"])
     summary.table, summary.cells = table.name, int(np.size(table.mask))
@@ -360,5 +373,5 @@ def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, r
         export_preview(path, table)
 
 
-__all__ = ["Summary", "Paused", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session",
+__all__ = ["Summary", "Paused", "Connection", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session",
            "operator_exchange", "compact"]

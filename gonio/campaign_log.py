@@ -55,6 +55,8 @@ class CampaignLog:
         self.spec = json.loads(json.dumps(spec, sort_keys=True, default=str))
         self.seed = seed
         self.store: CampaignStore | None = None
+        #: Channel wavelengths recorded when the file is created (None: not spectral).
+        self.wavelengths_nm: Any = None
         rows = np.zeros(0)
         if self.path.exists():
             if not resume:
@@ -101,7 +103,8 @@ class CampaignLog:
             return
         channels = int(ms[0].value.shape[0])
         if self.store is None:
-            self.store = CampaignStore.create(self.path, channels, spec=self.spec, seed=self.seed)
+            wl = self.wavelengths_nm if self.wavelengths_nm is not None and len(self.wavelengths_nm) == channels else None
+            self.store = CampaignStore.create(self.path, channels, spec=self.spec, seed=self.seed, wavelengths_nm=wl)
         rows = new_batch(
             len(ms), self.store.channels,
             commanded=np.array([m.pose for m in ms]), actual=np.array([m.actual for m in ms]),

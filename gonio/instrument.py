@@ -9,6 +9,7 @@ hands over its port URLs).  It offers what a campaign needs::
         gonio.prepare(integration_time=0.05)          # home, lamp on, shutter open
         cal = gonio.calibrate(reference_fr, poses)    # the reference standard
         m = gonio.measure_at(Pose(...))               # move + read, recovering faults
+        gonio.move(pose); m = gonio.measure()         # the same without recovery
 
 Recovery (``docs/protocol.md`` section 8) is done here, bounded by ``max_attempts``: a
 controller that reset, stalled or hit a limit is cleared and re-homed and the move is
@@ -122,6 +123,7 @@ class Gonioreflectometer:
         #: Channels read one filter-wheel position at a time (None: all at once, wheel open).
         self.sequential: int | None = None
         self._wheel_forward = True
+        self._pose: Pose | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     @classmethod
@@ -211,10 +213,16 @@ class Gonioreflectometer:
         """Move the four axes to ``pose`` (θi, φi, θo, φo, rad) and wait until settled."""
         try:
             self.motion.move_to(dict(zip(AXES, (float(x) for x in pose))))
+            self._pose = Pose.of(pose)
         except derr.RejectedError as exc:
             if exc.reason == "BADDATA":
                 raise UnreachablePoseError(f"pose {tuple(np.degrees(pose).round(3))} deg refused: {exc}") from exc
             raise
+
+    def measure(self) -> Measurement:
+        """Read all channels at the present pose (no motion, no fault recovery)."""
+        reading = self.read_channels()
+        return _measurement(self._pose or Pose.of(reading.pose), reading, False)
 
     def measure_at(self, pose: Sequence[float]) -> Measurement:
         """Move to ``pose`` and read all channels, recovering from faults (module docstring)."""
@@ -234,7 +242,7 @@ class Gonioreflectometer:
             except UnreachablePoseError:
                 raise
             except Exception as exc:  # noqa: BLE001 - classified by _recover, re-raised if unknown
-                if attempt == self.max_attempts - 1 or not self._recover(exc):
+                if attempt == self.max_attempts - 1 or not self._try_recover(exc):
                     raise InstrumentError(f"measuring at {pose} failed after {attempt + 1} attempt(s): {exc}") from exc
                 retried = True
         raise AssertionError("unreachable")  # pragma: no cover
@@ -284,7 +292,7 @@ class Gonioreflectometer:
             self.light()
         elif isinstance(exc, derr.SaturationError):
             self._count("saturated")
-            self.configure(None, "auto")
+            self.detector.set_gain_range("auto")
         elif isinstance(exc, derr.DeviceFaultError):
             self._count("driver_fault")
             self.motion.reset()
@@ -296,13 +304,22 @@ class Gonioreflectometer:
             return False
         return True
 
+    def _try_recover(self, exc: Exception) -> bool:
+        """:meth:`_recover`; a recovery step that itself fails on the line counts as done
+        (the next attempt starts over and recovers again)."""
+        try:
+            return self._recover(exc)
+        except derr.DriverError as again:
+            self._count(f"recovery {type(again).__name__}")
+            return True
+
     def _attempt(self, what: str, action: Callable[[], object]) -> None:
         for attempt in range(self.max_attempts):
             try:
                 action()
                 return
             except Exception as exc:  # noqa: BLE001
-                if attempt == self.max_attempts - 1 or not self._recover(exc):
+                if attempt == self.max_attempts - 1 or not self._try_recover(exc):
                     raise InstrumentError(f"{what} failed after {attempt + 1} attempt(s): {exc}") from exc
 
 

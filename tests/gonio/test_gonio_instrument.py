@@ -35,6 +35,9 @@ def test_connect_home_move_measure_calibrate_close():
             m = gonio.measure_at(Pose.from_degrees(30, 0, 40, 180))
             assert m.value.shape == (1,) and m.uncertainty[0] > 0
             assert np.allclose(m.actual, m.pose, atol=0.05 * DEG)
+            gonio.move(Pose.from_degrees(30, 0, 40, 180))
+            again = gonio.measure()
+            assert again.pose == m.pose and again.value[0] == pytest.approx(m.value[0], rel=1e-3)
             cal = gonio.calibrate(rig.reference_fr(), CALIBRATION_POSES, repeats=2, exchange=rig.exchange)
             assert len(cal.readings) == 2 * len(CALIBRATION_POSES)
             # the calibrated reading of a Lambertian 0.5 is 0.5/π within the instrument's systematics
