@@ -8,10 +8,18 @@ vectorized).  Scalar helpers are inlined into the kernels that call them.
 from __future__ import annotations
 
 import math
+import os
 from contextlib import contextmanager
 from typing import Iterator
 
-import numba
+# numba's OpenMP workers spin after every parallel region by default, which on a shared
+# 2-core machine steals the CPU from the next (often serial) step: measured, the test suite
+# took 96 s wall with spinning and 40 s with passive waiting.  Big kernels lose nothing (a
+# wake-up costs microseconds).  A user's own setting wins; libgomp reads it when numba
+# first loads its OpenMP pool, after this import.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numba  # noqa: E402
 import numpy as np
 
 #: Options for every compiled kernel of the project (see the developers' brief).
