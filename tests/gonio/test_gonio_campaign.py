@@ -191,3 +191,23 @@ def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
     pose_term = error_bound(clean_c.sample, rows, 0.0) - 3 * rows["uncertainty"]
     allowed = 4 * np.sqrt(sa**2 + sb**2) + 2 * np.max(pose_term) + 0.02 * np.abs(va)
     assert np.all(np.abs(va - vb) <= allowed), np.max(np.abs(va - vb) / allowed)
+
+
+def test_campaign_on_named_ports_as_on_hardware(tmp_path):
+    """``[instrument] ports`` drives whatever serves them (here a mock, as ``gonio mock`` would)."""
+    from drivers.mock import serve
+    from gonio.campaign_file import check_campaign
+    from sim.brdf import from_spec
+    from gonio_campaign_helpers import GGX_GOLD
+
+    with serve(from_spec(GGX_GOLD), seed=4) as server:
+        doc = {"instrument": {"ports": {k: server.ports[k] for k in ("motion", "detector", "lamp")}},
+               "sample": GGX_GOLD, "plan": {"kind": "in_plane", "theta_i_deg": [30.0], "theta_o_deg": [10.0, 30.0, 50.0]},
+               "calibration": {"reference": "none"}, "output": {"file": "ports.h5"}}
+        campaign = check_campaign(doc, tmp_path / "ports.toml")
+        assert not campaign.uses_mock
+        summary = run_campaign(campaign, progress=False)
+        assert not server.errors
+    assert summary.readings == 3 and not summary.blind
+    # uncalibrated: the detector's 2 % responsivity error shows, nothing else
+    assert summary.reading_error == pytest.approx(0.02, abs=0.01)
