@@ -17,7 +17,8 @@ append.  A ``<file>.lock`` holding the writer's PID refuses a second live writer
 
 The campaign runner (``gonio``) uses: :meth:`CampaignStore.create` / :meth:`CampaignStore.open`,
 :func:`new_batch` + :meth:`CampaignStore.append`, :meth:`CampaignStore.readings` (to replay
-after a crash), :meth:`CampaignStore.write_table` and :func:`tables.h5tables.read_table`.
+after a crash), :meth:`CampaignStore.write_table`, :func:`tables.h5tables.read_table` and
+:func:`compact` (rewrite a finished file without the space per-batch flushes left behind).
 """
 
 from __future__ import annotations
@@ -113,15 +114,36 @@ def _copy_through_swmr(path: str) -> None:
             os.remove(tmp)
 
 
-def _acquire_lock(path: str) -> str:
+def compact(path: str | os.PathLike) -> None:
+    """Rewrite a campaign file into a fresh one, keeping every object and the verified log.
+
+    Reclaims the space that per-batch flushes leave behind (each flush of a compressed,
+    checksummed chunk writes it anew) and clears the "open for writing" flag a killed
+    writer leaves.  Refused while a live writer holds the file's lock.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise StoreError(path, "/", "no such file")
+    _check_lock(path)
+    _copy_through_swmr(path)
+
+
+def _check_lock(path: str) -> None:
+    """Raise StoreError if ``<path>.lock`` names a live process other than this one."""
     lock = f"{path}.lock"
-    if os.path.exists(lock):
-        try:
-            pid = int(open(lock).read().strip() or "0")
-        except (OSError, ValueError):
-            pid = 0
-        if pid > 0 and pid != os.getpid() and _alive(pid):
-            raise StoreError(path, "<lock>", f"in use by a live writer (pid {pid}, {lock})")
+    if not os.path.exists(lock):
+        return
+    try:
+        pid = int(open(lock).read().strip() or "0")
+    except (OSError, ValueError):
+        pid = 0
+    if pid > 0 and pid != os.getpid() and _alive(pid):
+        raise StoreError(path, "<lock>", f"in use by a live writer (pid {pid}, {lock})")
+
+
+def _acquire_lock(path: str) -> str:
+    _check_lock(path)
+    lock = f"{path}.lock"
     with open(lock, "w") as fh:
         fh.write(str(os.getpid()))
     return lock

@@ -75,6 +75,26 @@ def test_log_round_trip_resume_and_spec(tmp_path):
         new_batch(1, 2, colour=1)
 
 
+def test_compact_keeps_everything_and_shrinks(tmp_path):
+    path = tmp_path / "c.h5"
+    with CampaignStore.create(path, 3, spec={"k": 1}, chunk_rows=64) as s:
+        for i in range(200):
+            s.append(new_batch(1, 3, value=[[i, i, i]]))
+        s.write_table(Table.from_brdf(Lambertian(0.3), halfdiff3(4, 4, 8), name="lam"))
+    before = os.path.getsize(path)
+    tables.store.compact(path)
+    assert os.path.getsize(path) < before
+    with CampaignStore.open(path) as s:
+        assert len(s) == 200 and s.spec == {"k": 1}
+        np.testing.assert_array_equal(s.readings()["value"][:, 0], np.arange(200.0))
+    with tables.open(path) as f:
+        assert list(f) == ["lam"]
+    with open(f"{path}.lock", "w") as fh:
+        fh.write(str(os.getppid()))
+    with pytest.raises(StoreError, match="live writer"):
+        tables.store.compact(path)
+
+
 def test_second_live_writer_is_refused(tmp_path):
     path = tmp_path / "c.h5"
     s = CampaignStore.create(path, 1)
