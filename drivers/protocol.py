@@ -35,8 +35,8 @@ FLAGS = frozenset({"FS", "FD", "WL", "WH", "WR", "FO"})
 
 _REQUEST_START = REQUEST_START.encode("ascii")
 _REPLY_START = REPLY_START.encode("ascii")
-#: Every two-digit upper-case hex string, as bytes.
-_HEX_PAIRS = frozenset(b"%02X" % i for i in range(256))
+#: Every two-digit upper-case hex string, as bytes -> its value.
+_HEX_VALUES = {b"%02X" % i: i for i in range(256)}
 
 
 class Request(NamedTuple):
@@ -201,7 +201,7 @@ def encode_reply(rep: Reply) -> bytes:
 
 
 def _looks_checksummed(body: bytes) -> bool:
-    return body[-3:-2] == b":" and body[-2:] in _HEX_PAIRS
+    return body[-3:-2] == b":" and body[-2:] in _HEX_VALUES
 
 
 def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
@@ -212,16 +212,17 @@ def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
         line = bytes(line)
     if len(line) > MAX_LINE:
         raise ProtocolError(f"line of {len(line)} bytes exceeds the {MAX_LINE}-byte bound")
-    if line.endswith(b"\n"):
-        line = line[:-1]
-    if line.endswith(b"\r"):
-        line = line[:-1]
+    end = len(line)
+    if line[end - 1 : end] == b"\n":
+        end -= 1
+    if line[end - 1 : end] == b"\r":
+        end -= 1
     if line[:1] != start:
         raise ProtocolError(f"frame must start with {start!r}: {line[:20]!r}")
-    body = line[1:]
-    checksum = _looks_checksummed(body)
+    given = _HEX_VALUES.get(line[end - 2 : end]) if line[end - 3 : end - 2] == b":" and end >= 4 else None
+    checksum = given is not None
+    body = line[1 : end - 3] if checksum else line[1:end]
     if checksum:
-        body, given = body[:-3], int(body[-2:], 16)
         if lrc(body) != given:
             raise ChecksumError(f"checksum {given:02X} does not match {lrc(body):02X} for {body[:40]!r}")
     try:
@@ -268,12 +269,15 @@ def decode_request(line: bytes) -> Request:
     )
 
 
-def _choice(token: str, true: str, false: str) -> bool:
-    if token == true:
-        return True
-    if token == false:
-        return False
-    raise ProtocolError(f"expected {true} or {false}, got {token!r}")
+_OK = {"OK": True, "RJ": False}
+_BUSY = {"BUSY": True, "IDLE": False}
+
+
+def _choice(token: str, words: dict[str, bool]) -> bool:
+    value = words.get(token)
+    if value is None:
+        raise ProtocolError(f"expected one of {sorted(words)}, got {token!r}")
+    return value
 
 
 def _decode_flags(token: str) -> tuple[str, ...]:
@@ -298,7 +302,7 @@ def decode_reply(line: bytes) -> Reply:
     tokens, checksum = _split_line(line, _REPLY_START)
     if len(tokens) < 6:
         raise ProtocolError(f"a reply needs address, axis, id, OK/RJ, BUSY/IDLE and flags, got {tokens}")
-    ok = _choice(tokens[3], "OK", "RJ")
+    ok = _choice(tokens[3], _OK)
     data = tuple(tokens[6:])
     if not ok and (not data or data[0] not in REASONS):
         raise ProtocolError(f"rejection without a known reason code: {tokens}")
@@ -307,7 +311,7 @@ def decode_reply(line: bytes) -> Reply:
         axis=_small_int(tokens[1], 0, 9, "axis"),
         msg_id=None if tokens[2] == NO_ID else _small_int(tokens[2], 0, 99, "message id"),
         ok=ok,
-        busy=_choice(tokens[4], "BUSY", "IDLE"),
+        busy=_choice(tokens[4], _BUSY),
         flags=_decode_flags(tokens[5]),
         data=data,
         checksum=checksum,
@@ -316,6 +320,8 @@ def decode_reply(line: bytes) -> Reply:
 
 def parse_int(token: str, what: str = "value") -> int:
     """Parse a decimal integer data token (optional sign), else :class:`ProtocolError`."""
+    if token.isdigit() and token.isascii() and len(token) <= 18:  # the common case
+        return int(token)
     digits = token[1:] if token[:1] in ("-", "+") else token
     if not (digits.isascii() and digits.isdigit()) or len(digits) > 18:
         raise ProtocolError(f"{what} {token!r} is not a decimal integer")
