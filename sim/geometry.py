@@ -72,7 +72,8 @@ def cartesian_to_spherical(w: ArrayLike) -> tuple[Array, Array]:
     w = _vec(w, "w")
     rho = np.hypot(w[..., 0], w[..., 1])
     theta = np.arctan2(rho, w[..., 2])
-    phi = np.mod(np.arctan2(w[..., 1], w[..., 0]), 2.0 * np.pi)
+    # "+ 0.0" turns -0.0 into +0.0, so atan2 gives 0 (not π) on the z axis.
+    phi = np.mod(np.arctan2(w[..., 1] + 0.0, w[..., 0] + 0.0), 2.0 * np.pi)
     # mod can return exactly 2π for tiny negative inputs; fold it back to 0.
     phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)
     return theta, phi

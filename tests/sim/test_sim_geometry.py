@@ -164,3 +164,11 @@ def test_normalize_rejects_zero():
     with pytest.raises(DirectionError, match="zero-length"):
         normalize([[0.0, 0.0, 0.0]])
     np.testing.assert_allclose(normalize([[0.0, 3.0, 4.0]]), [[0.0, 0.6, 0.8]])
+
+
+def test_azimuth_is_zero_on_the_z_axis_whatever_the_sign_of_zero():
+    from sim.geometry import cartesian_to_spherical
+
+    for w in ([-0.0, 0.0, 1.0], [0.0, -0.0, 1.0], [-0.0, -0.0, 1.0], [-0.0, -0.0, -1.0]):
+        theta, phi = cartesian_to_spherical(w)
+        assert phi == 0.0, (w, phi)
