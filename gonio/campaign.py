@@ -36,7 +36,7 @@ from gonio.campaign_plan import build_plan, grid_readings, reading_error, table_
 from gonio.errors import CampaignError, UnreachablePoseError
 from gonio.instrument import Gonioreflectometer, Measurement
 from sim.instrument import CALIBRATION_POSES
-from tables.store import FLAG_BLIND, FLAG_RETRIED
+from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED
 
 #: ``range`` of a log row for a pose the instrument refused (no reading was taken).
 REFUSED_RANGE = -1
@@ -142,7 +142,8 @@ class Session:
         self.blind: dict[str, int] = {}
         self.n_cal = 0
         self.factor: Any = 1.0
-        self.t0: float | None = None
+        self.t0: float | None = None  #: instrument clock at the session's first reading
+        self.t_base = log.t_base  #: instrument time of earlier sessions
         self.t_last = log.t_base
         self.live = 0
         cal = campaign.spec.get("calibration", {})
@@ -152,7 +153,39 @@ class Session:
     def t_instrument(self, m: Measurement) -> float:
         if self.t0 is None:
             self.t0 = m.time
-        return self.log.t_base + (m.time - self.t0)
+        return self.t_base + (m.time - self.t0)
+
+    def restore_simulator(self, stream: TextIO) -> None:
+        """Bring a fresh embedded mock to the state it had when the log ended.
+
+        A simulated instrument's noise, stage errors, drift and clock depend on every command
+        since power-up, so the logged commands are sent again (moves, calibrations, readings)
+        and their values thrown away: nothing is logged or sent to the plan.  The clock then
+        continues as in an uninterrupted run, and so do the readings, bit for bit.  A real
+        instrument has no such state; this is done for the embedded mock only.
+        """
+        rows = self.log.replayed
+        if not len(rows):
+            return
+        print(f"restoring the simulated instrument's state: {len(rows)} logged readings", file=stream, flush=True)
+        first: list[float] = []
+        k = 0
+        while k < len(rows):
+            if rows["flags"][k] & FLAG_CALIBRATION:
+                batch = rows["batch"][k]
+                while k < len(rows) and rows["batch"][k] == batch:
+                    k += 1
+                if self.cal_reference != "none":
+                    result = self.gonio.calibrate(self.reference, CALIBRATION_POSES, self.cal_repeats, self.exchange)
+                    first.append(result.readings[0].time)
+                continue
+            try:
+                first.append(self.gonio.measure_at(rows["commanded"][k]).time)
+            except UnreachablePoseError:
+                pass
+            k += 1
+        if first:
+            self.t0, self.t_base = first[0], 0.0
 
     def run(self) -> None:
         plan = build_plan(self.campaign.spec["plan"], _order(self.campaign))
@@ -214,7 +247,7 @@ class Session:
         self.progress.update(1)
         total = getattr(self.progress, "total", None)
         if total and self.live:
-            per = (self.t_last - self.log.t_base) / max(self.live, 1)
+            per = (self.t_last - self.t_base) / max(self.live, 1)
             left = per * (total - self.progress.n)
             self.progress.set_postfix_str(f"inst {self.t_last:.0f} s, ETA inst {left:.0f} s", refresh=False)
 
@@ -312,6 +345,8 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         session = Session(gonio, log, campaign, ref, link.exchange, stop, bar)
         try:
             with sigint_pauses(stop):
+                if campaign.uses_mock and spec["instrument"].get("mock", {}).get("restore_state", True):
+                    session.restore_simulator(stream)
                 session.run()
         except Paused:
             summary.paused = True
@@ -342,8 +377,6 @@ def compact(path: os.PathLike) -> None:
 
 
 def _fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: float) -> None:
-    from tables.store import FLAG_CALIBRATION
-
     meas = rows[(rows["flags"] & FLAG_CALIBRATION) == 0] if len(rows) else rows
     summary.readings = int(len(meas))
     summary.replayed = int(len(log.measures))

@@ -93,6 +93,8 @@ SCHEMA = {
             "time_scale": Field(float, default=0.0, lo=0.0, hi=1e6),
             "ideal": Field(bool, default=False),
             "baud": Field(int, default=0, lo=0, doc="0 = memory speed"),
+            "restore_state": Field(bool, default=True,
+                                   doc="on resume, re-run the logged commands so the simulation continues as uninterrupted"),
             "faults": Table(open=True, required=False),
         }, required=False),
     }, required=False),

@@ -1,12 +1,12 @@
 """Crash safety: a campaign killed with SIGKILL (or paused with Ctrl-C) resumes without losing
-or repeating a reading, and ends with the table an uninterrupted run gives.
+or repeating a reading, and ends with the table an uninterrupted run gives, bit for bit.
 
-The instrument is the noise-free one (``[instrument.mock] ideal = true``): the mock's noise
-is drawn from counters that restart with each mock process, so only a deterministic
-instrument makes "the same table" a bit-for-bit statement.  With noise on, the resumed
-table equals the uninterrupted one within noise (not asserted here); what resuming itself
-guarantees - every planned reading logged exactly once, replayed readings never re-measured
-- is checked on the log.
+The instrument is the default, noisy one.  Its noise, stage errors and drift are drawn from
+counters and a clock that restart with each mock process; on resume the runner re-sends
+the logged commands to the fresh mock (values discarded, nothing logged:
+``Session.restore_simulator``), so the simulation continues exactly as if it had never
+stopped.  Resuming itself - every planned reading logged exactly once, logged readings
+never re-measured - is checked on the log.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _write(tmp_path, name: str) -> str:
-    doc = {"name": name, "seed": 5, "instrument": {"mock": {"ideal": True}}, "sample": GGX_GOLD,
+    doc = {"name": name, "seed": 5, "sample": GGX_GOLD,
            "plan": PLAN, "detector": {"integration_time_s": 0.05}, "output": {"file": f"{name}.h5"}}
     path = tmp_path / f"{name}.toml"
     path.write_text(to_toml(doc))
@@ -117,6 +117,11 @@ def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_table(tmp_
     b = tables.open(out)["measured"]
     assert np.array_equal(np.asarray(a.mask), np.asarray(b.mask))
     assert np.array_equal(np.asarray(a.values), np.asarray(b.values))
+    assert np.array_equal(np.asarray(a.uncertainty), np.asarray(b.uncertainty))
+    with CampaignReader(str(load_campaign(clean_toml).output)) as r:
+        clean_rows = r.readings()
+    for name in ("commanded", "actual", "value", "uncertainty", "range", "flags", "t_instrument"):
+        assert np.array_equal(clean_rows[name], rows[name]), name
 
 
 def test_ctrl_c_pauses_cleanly_and_resume_finishes(tmp_path):
