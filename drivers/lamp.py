@@ -8,8 +8,10 @@ lamp back on needs a warm-up the caller must plan for (then :meth:`Lamp.clear`).
 
 from __future__ import annotations
 
+import time
+
 from drivers.device import Device
-from drivers.errors import DriverError, ProtocolError
+from drivers.errors import DriverError, DriverTimeoutError, ProtocolError
 from drivers.protocol import parse_float, parse_int
 from drivers.transport import Transport
 
@@ -23,14 +25,17 @@ class Lamp(Device):
         A pyserial URL or an open transport.
     address : int
         Device address.
+    poll_s : float
+        Interval between status polls while an actuation runs.
     **options
         ``checksum``, ``timeout``, ``retries`` of :class:`~drivers.device.Device`.
     """
 
     raise_flags = frozenset({"WR"})
 
-    def __init__(self, port: str | Transport, address: int = 3, **options: object) -> None:
+    def __init__(self, port: str | Transport, address: int = 3, poll_s: float = 0.002, **options: object) -> None:
         super().__init__(port, address, **options)  # type: ignore[arg-type]
+        self.poll_s = poll_s
 
     def identify(self) -> str:
         """The ``*IDN?`` string."""
@@ -38,7 +43,7 @@ class Lamp(Device):
 
     def set_output(self, on: bool) -> None:
         """Switch the lamp on or off."""
-        self.call("OUTP", "ON" if self._flag(on, "output") else "OFF")
+        self._set("OUTP", "ON" if self._flag(on, "output") else "OFF")
 
     def output(self) -> bool:
         """Whether the lamp is on."""
@@ -46,7 +51,7 @@ class Lamp(Device):
 
     def set_shutter(self, open_: bool) -> None:
         """Open or close the shutter."""
-        self.call("SHUT", "OPEN" if self._flag(open_, "shutter") else "CLOSE")
+        self._set("SHUT", "OPEN" if self._flag(open_, "shutter") else "CLOSE")
 
     def shutter_open(self) -> bool:
         """Whether the shutter is open."""
@@ -56,7 +61,7 @@ class Lamp(Device):
         """Select one filter-wheel channel (0-based), or None for all channels at once."""
         if channel is not None and (isinstance(channel, bool) or not isinstance(channel, int) or channel < 0):
             raise DriverError(f"channel {channel!r} must be None or an integer >= 0")
-        self.call("CHAN", "ALL" if channel is None else channel)
+        self._set("CHAN", "ALL" if channel is None else channel)
 
     def channel(self) -> int | None:
         """The selected channel, None for all channels."""
@@ -65,6 +70,7 @@ class Lamp(Device):
 
     def monitor(self) -> tuple[float, ...]:
         """The monitor photodiode current (A), one value per selected channel."""
+        self.wait()
         return tuple(parse_float(tok, "monitor") for tok in self._data("MON?")[0].split(","))
 
     def clear(self) -> None:
@@ -75,7 +81,26 @@ class Lamp(Device):
         """``*RST``: lamp off, shutter closed, all channels."""
         self.call("*RST")
 
+    def wait(self, timeout: float = 10.0) -> None:
+        """Poll until the lamp is idle (a lamp, shutter or filter-wheel actuation ended).
+
+        Raises
+        ------
+        DriverTimeoutError
+            Still busy after ``timeout`` seconds.
+        """
+        deadline = time.monotonic() + timeout
+        while self.call("").busy:
+            if time.monotonic() > deadline:
+                raise DriverTimeoutError(f"lamp still busy after {timeout:.3g} s")
+            time.sleep(self.poll_s)
+
     # -- helpers ---------------------------------------------------------------------------
+    def _set(self, command: str, token: object) -> None:
+        """A setting, sent once the previous actuation has ended."""
+        self.wait()
+        self.call(command, token)
+
     def _data(self, command: str) -> tuple[str, ...]:
         data = self.call(command).data
         if not data:

@@ -68,6 +68,18 @@ def test_detector_is_busy_during_integration():
         assert 0.9 < time.monotonic() - start < 10.0 and reading.count == 1
 
 
+def test_lamp_settings_wait_for_the_previous_actuation():
+    with serve(Lambertian(0.5), time_scale=1.0) as server, Lamp(server.ports["lamp"]) as lamp:
+        start = time.monotonic()
+        lamp.set_channel(0)  # one filter-wheel step: 0.4 s
+        with pytest.raises(BusyError):
+            lamp.call("SHUT", "OPEN")  # the raw command is refused while the wheel turns
+        lamp.set_shutter(True)  # the driver waits for IDLE first
+        lamp.set_output(True)
+        assert lamp.monitor() and lamp.shutter_open() and lamp.channel() == 0
+        assert time.monotonic() - start > 0.45
+
+
 def test_baud_rate_paces_replies():
     baud = 9600
     with serve(Lambertian(0.5), baudrate=baud) as server, Transport(server.ports["lamp"]) as link:
