@@ -7,12 +7,14 @@ flushed as it arrives (:mod:`gonio.campaign_log`), ``Calibrate`` measures the re
 ``Blind`` poses are counted by reason and skipped.  With ``resume=True`` the logged
 readings are sent back to the plan for the ``Measure`` of their pose, without
 moving or measuring, until the log is exhausted; then the campaign continues live, so no
-reading is taken twice and none is lost.  Ctrl-C (or ``stop.set()``) pauses after the
+reading is taken twice and none is lost (the embedded mock is first brought back to its
+pre-crash state, :meth:`Session.restore_simulator`).  Ctrl-C (or ``stop.set()``) pauses after the
 current reading is flushed.  At the end the readings are gridded into a table written to the
 same file, and a :class:`Summary` is returned.
 
 Instrument time is read off the instrument: a reading's ``t_instrument`` is the time since
-the session's first reading started (plus the time of earlier sessions), and the campaign's
+the campaign's first reading started (on a real instrument resumed after a crash: since
+the session's first reading, plus the time of earlier sessions), and the campaign's
 instrument time runs to the end of the last reading's integration.
 """
 
