@@ -209,14 +209,16 @@ class MockServer:
                 self._run_timers()
 
     def _on_event(self, key: selectors.SelectorKey, mask: int) -> None:
-        if key.data is None:
+        data = key.data
+        if isinstance(data, Endpoint):
+            if mask & selectors.EVENT_WRITE:
+                self._flush(data)
+            if mask & selectors.EVENT_READ:
+                self._receive(data)
+        elif data is None:
             os.read(self._wake_r, 64)
-        elif isinstance(key.data, Firmware):
-            self._accept(key.fileobj, key.data)
-        elif mask & selectors.EVENT_WRITE:
-            self._flush(key.data)
-        if isinstance(key.data, Endpoint) and mask & selectors.EVENT_READ:
-            self._receive(key.data)
+        else:
+            self._accept(key.fileobj, data)
 
     def _accept(self, listener: socket.socket, fw: Firmware) -> None:
         try:
@@ -257,6 +259,8 @@ class MockServer:
         heapq.heappush(self._timers, (due, next(self._seq), ep, kind, payload))
 
     def _run_timers(self) -> None:
+        if not self._timers:
+            return
         now = time.monotonic()
         while self._timers and self._timers[0][0] <= now:
             _, _, ep, kind, payload = heapq.heappop(self._timers)
@@ -277,11 +281,11 @@ class MockServer:
             if reply is None:
                 continue
             for delay, data in fw.faults.outgoing(reply):
-                self._emit(ep, data, now + delay)
+                self._emit(ep, data, now + delay, delay)
 
-    def _emit(self, ep: Endpoint, data: bytes, start: float) -> None:
+    def _emit(self, ep: Endpoint, data: bytes, start: float, delay: float) -> None:
         if not self.byte_time:
-            if start <= time.monotonic():
+            if delay <= 0.0:
                 self._send(ep, data)
             else:
                 self._schedule(start, ep, "send", data)
