@@ -129,3 +129,16 @@ def test_example_api_script_runs(tmp_path, capsys, monkeypatch):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "error vs truth" in out and "f_r at the 30/30 mirror pose" in out
+
+
+MOCK_EXAMPLES = [p for p in sorted(EXAMPLES.glob("*.toml")) if "ports" not in p.read_text()]
+
+
+@pytest.mark.parametrize("path", MOCK_EXAMPLES, ids=lambda p: p.name)
+def test_every_mock_example_runs_end_to_end(path, tmp_path, capsys):
+    toml = tmp_path / path.name
+    shutil.copy(path, toml)
+    assert main(["run", str(toml), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    valid = int(out.split("/tables/measured: ")[1].split()[0])
+    assert valid > 0 and "error vs truth" in out
