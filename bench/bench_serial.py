@@ -187,7 +187,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  raw pty echo ({len(ECHO_LINE)}-byte line)    {raw:9.0f} round trips/s  (os.write/select/os.read)")
         print(f"  same echo via pyserial          {got['pyserial']:9.0f} round trips/s  (write/read_until)")
         for name in ("get pos", "FETC?"):
-            print(f"  driver+mock {name:<10s} {got[name]:17.0f} round trips/s  ({100 * got[name] / raw:4.0f}% of raw)")
+            print(
+                f"  driver+mock {name:<10s} {got[name]:17.0f} round trips/s  ({100 * got[name] / raw:4.0f}% of raw, "
+                f"{got[name] / got['pyserial']:4.1f}x the pyserial echo)"
+            )
         print(f"  complete readings INIT+FETC? {got['INIT+FETC?']:11.1f} readings/s (instrument cubature bound)")
     measured = emulated_times(min(args.n, 200))
     print(f"\n[a real {BAUD}-baud 8N1 line: 10 bits per byte, {1e6 * 10 / BAUD:.1f} us per byte]")
