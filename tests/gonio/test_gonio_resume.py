@@ -30,7 +30,7 @@ from gonio.messages import Measure
 from gonio_campaign_helpers import GGX_GOLD, to_toml, watchdog  # noqa: F401
 from tables.store import FLAG_CALIBRATION, CampaignReader
 
-PLAN = {"kind": "half_diff", "n_theta_h": 5, "n_theta_d": 5, "n_phi_d": 5, "batch_size": 16}
+PLAN = {"kind": "half_diff", "n_theta_h": 6, "n_theta_d": 6, "n_phi_d": 6, "batch_size": 16}
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -185,7 +185,7 @@ def test_resume_refuses_a_changed_campaign(tmp_path, capsys):
     toml = _write(tmp_path, "changed")
     campaign = load_campaign(toml)
     run_campaign(campaign, progress=False)
-    text = open(toml).read().replace("n_theta_h = 5", "n_theta_h = 4")
+    text = open(toml).read().replace("n_theta_h = 6", "n_theta_h = 4")
     open(toml, "w").write(text)
     assert main(["run", toml, "--resume", "--no-progress"]) == 1
     assert "different campaign spec" in capsys.readouterr().err
