@@ -170,7 +170,18 @@ def test_scene_plan_covers_every_query_within_tolerance(tmp_path):
 
 
 def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
-    """With line, device and detector faults injected the table equals the fault-free one within noise."""
+    """With line, device and detector faults injected the table equals the fault-free one within noise.
+
+    Both runs use the same seed, but a fault-free run and a faulty one draw different noise
+    (retries take readings and moves of their own) and re-homing re-draws the stages'
+    positioning errors.  Each cell of the two tables may thus differ by 4 σ of the
+    difference of two readings, twice the effect of the stages' random pose error
+    (3 x repeatability + backlash + encoder step; the sample tilt is common) and both
+    calibrations' 3 u_k noise; the cone averaging and everything systematic is common.
+    """
+    from gonio.poses import from_directions
+    from gonio_campaign_helpers import perturbation
+
     plan = {"kind": "half_diff", "n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}
     clean_c = make_campaign(tmp_path, "clean", plan=plan)
     faults = {"motion": {"drop": 0.03, "corrupt": 0.02, "stall": 0.03, "reset": 0.005, "seed": 1},
@@ -183,14 +194,18 @@ def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
     assert faulty.recoveries, "no fault was injected"
     assert faulty.readings == clean.readings and faulty.valid_cells == clean.valid_cells
     a, b = tables.open(clean_c.output)["measured"], tables.open(faulty_c.output)["measured"]
-    mask = np.asarray(a.mask) & np.asarray(b.mask)
     assert np.array_equal(np.asarray(a.mask), np.asarray(b.mask))
+    mask = np.asarray(a.mask)
     va, vb = np.asarray(a.values)[mask], np.asarray(b.values)[mask]
     sa, sb = np.asarray(a.uncertainty)[mask], np.asarray(b.uncertainty)[mask]
-    rows = _measured(_rows(clean_c.output), None)
-    pose_term = error_bound(clean_c.sample, rows, 0.0) - 3 * rows["uncertainty"]
-    allowed = 4 * np.sqrt(sa**2 + sb**2) + 2 * np.max(pose_term) + 0.02 * np.abs(va)
+    stage = InstrumentConfig().light_theta
+    wi, wo = a.param.directions(a.param.node_coords())
+    d_pose, _ = perturbation(clean_c.sample, from_directions(wi[mask], wo[mask]),
+                             3 * stage.repeatability + stage.backlash + stage.encoder_resolution)
+    u = _calibration_rel(_rows(clean_c.output)) + _calibration_rel(_rows(faulty_c.output))
+    allowed = 4 * np.sqrt(sa**2 + sb**2) + 2 * d_pose + 3 * u * np.abs(va)
     assert np.all(np.abs(va - vb) <= allowed), np.max(np.abs(va - vb) / allowed)
+    assert np.max(np.abs(va - vb) / np.abs(va)) < 0.01
 
 
 def test_campaign_on_named_ports_as_on_hardware(tmp_path):
