@@ -2,7 +2,8 @@
 
 Line faults act on the bytes of a link: a received request or a sent reply has one byte
 corrupted (``corrupt``), a reply is dropped (``drop``), sent twice (``duplicate``) or sent
-late (``delay``, by ``delay_s``).  Device faults act on the firmware: a reset that forgets
+late (``delay``, by ``delay_s``).  Device faults act on the firmware: a transient refusal
+``RJ AGAIN`` with nothing executed (``again``, drawn per command), a reset that forgets
 homing and settings (``reset``, drawn per command), a stall or a limit-switch hit during a
 move (``stall``, ``limit``, drawn per move), a saturated detector reading (``saturate``,
 drawn per trigger).  Every probability is in [0, 1]; draws come from one
@@ -16,7 +17,7 @@ from dataclasses import dataclass, fields
 
 from drivers.errors import DriverError
 
-_PROBABILITIES = ("corrupt", "drop", "duplicate", "delay", "reset", "stall", "limit", "saturate")
+_PROBABILITIES = ("corrupt", "drop", "duplicate", "delay", "again", "reset", "stall", "limit", "saturate")
 
 
 @dataclass
@@ -28,8 +29,9 @@ class FaultConfig:
     corrupt, drop, duplicate, delay : float
         Per line: corrupt one byte of a received request or a sent reply; drop, duplicate
         or delay a reply.
-    reset, stall, limit, saturate : float
-        Per command (reset), per move (stall, limit), per detector trigger (saturate).
+    again, reset, stall, limit, saturate : float
+        Per command (again: answer ``RJ AGAIN`` without executing; reset), per move
+        (stall, limit), per detector trigger (saturate).
     delay_s : float
         How late a delayed reply is sent, in wall seconds.
     duplicate_s : float
@@ -42,6 +44,7 @@ class FaultConfig:
     drop: float = 0.0
     duplicate: float = 0.0
     delay: float = 0.0
+    again: float = 0.0
     reset: float = 0.0
     stall: float = 0.0
     limit: float = 0.0

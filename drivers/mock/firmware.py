@@ -128,6 +128,8 @@ class Firmware:
         if req.address not in (0, self.address):
             return None
         self.clock.now()
+        if self.faults.fires("again"):
+            return self.reply(req, False, ("AGAIN",))
         if self.faults.fires("reset"):
             self.reset_device()
         try:

@@ -71,6 +71,15 @@ def test_line_faults_are_recovered_transparently(truth, motion, kind):
         assert motion.stats.retries > 0
 
 
+def test_again_is_resent_transparently(truth, motion):
+    faults(truth, "motion", again=0.2, seed=4)
+    motion.retries = 8  # 0.2**9: refused on every attempt is practically impossible
+    for k in range(30):
+        motion.move_to(dict(POSE, light_phi=0.2 + 0.01 * k))
+        assert motion.positions()["light_phi"] == pytest.approx(0.2 + 0.01 * k, abs=1e-3)
+    assert truth.firmware["motion"].faults.counts["again"] > 5 and motion.stats.retries > 5
+
+
 def test_silent_device_times_out_within_the_bound(truth):
     faults(truth, "motion", drop=1.0)
     with MotionController(truth.ports["motion"], timeout=0.05, retries=2) as motion:
