@@ -2,8 +2,10 @@
 
 ``INIT`` takes one reading from the simulated instrument at once (which advances the
 instrument clock past integration and readout) and holds it back until the virtual clock
-gets there: until then the detector is BUSY and ``FETC?`` answers ``RJ BUSY``.  An injected saturation overflows that reading (flag ``OVER``, values
-clipped to the range's full scale as a real picoammeter shows them).
+gets there: until then the detector is BUSY and ``FETC?`` answers ``RJ BUSY``.  An
+injected saturation overflows that reading (flag ``OVER``, values at the range's full
+scale, as a real picoammeter shows them).  The instrument's readings are kept by trigger
+number in :attr:`DetectorFirmware.truth` for tests to compare with.
 """
 
 from __future__ import annotations
