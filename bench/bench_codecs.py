@@ -39,6 +39,8 @@ RGL = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data" / "
 CONFIGS = [
     ("lossless", {}),
     ("quantized", {"mode": "log-u16"}),
+    ("quantized", {"mode": "log-u16", "step": 1 / 16}),
+    ("quantized", {"mode": "log-u16", "step": 1 / 32}),
     ("quantized", {"mode": "float16"}),
     ("quantized", {"mode": "mantissa", "bits": 6}),
     ("quantized", {"mode": "mantissa", "bits": 3}),
@@ -55,7 +57,7 @@ CONFIGS = [
 
 
 def label(codec: str, params: dict) -> str:
-    return codec + "".join(f" {k}={v}" for k, v in params.items())
+    return codec + "".join(f" {k}={v:.4g}" if isinstance(v, float) else f" {k}={v}" for k, v in params.items())
 
 
 def tabulate(brdf, shape=(90, 90, 180)) -> Table:

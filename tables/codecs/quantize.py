@@ -7,7 +7,8 @@ interpolation is a convex combination of node values, so the same bound holds fo
 query between nodes.
 
 ``log-u16``
-    ℓ = ln(f + ε_c), q = round((ℓ - ln ε_c)/s), s = (ln(max_c + ε_c) - ln ε_c)/65535, with
+    ℓ = ln(f + ε_c), q = round((ℓ - ln ε_c)/s), s = (ln(max_c + ε_c) - ln ε_c)/65535 (or a
+    coarser ``step``; codes then fit in uint8 when they can), with
     ε_c = ``eps``·m_c, m_c the median positive value of channel c (robust to a few huge
     grazing values in measured data; f = 0 maps to code 0 exactly).  |ℓ̂ - ℓ| <= s/2 gives
     |f̂ - f| <= (f + ε_c)(e^{s/2} - 1): rel = e^{s/2} - 1, abs = ε_c (e^{s/2} - 1).  The
@@ -97,12 +98,20 @@ class QuantizedTable(EncodedTable):
         return 2.0 ** -(int(self.params["bits"]) + 1) + ROUNDING_SLACK, 0.0
 
 
-def _encode_log(values: NDArray, cmax: NDArray, scale: NDArray, eps: float) -> tuple[NDArray, NDArray]:
+def _encode_log(values: NDArray, cmax: NDArray, scale: NDArray, eps: float,
+                step: float | None) -> tuple[NDArray, NDArray]:
     e = np.minimum(eps * scale, cmax)
     lo = np.log(e)
-    step = (np.log(cmax + e) - lo) / U16_MAX
-    codes = np.rint((np.log(np.maximum(values, 0.0) + e) - lo) / step)
-    return np.clip(codes, 0, U16_MAX).astype(np.uint16), np.stack([e, step])
+    full = (np.log(cmax + e) - lo) / U16_MAX  # the finest step that covers the range in 16 bits
+    if step is None:
+        steps = full
+    elif not step > 0.0 or np.any(full > step):
+        raise CodecError(f"step must be > 0 and >= {float(full.max()):.3g} nats for 16-bit codes; got {step!r}")
+    else:
+        steps = np.full_like(full, float(step))
+    codes = np.clip(np.rint((np.log(np.maximum(values, 0.0) + e) - lo) / steps), 0, U16_MAX)
+    dtype = np.uint8 if codes.max() <= 255 else np.uint16  # one byte plane fewer when it fits
+    return codes.astype(dtype), np.stack([e, steps])
 
 
 def _decode_log(codes: NDArray, scalars: NDArray) -> NDArray[np.float64]:
@@ -123,7 +132,8 @@ DECODERS = {"log-u16": _decode_log, "float16": _decode_f16,
             "mantissa": lambda codes, scalars: np.asarray(codes, dtype=np.float64).copy()}
 
 
-def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bits: int = 10) -> QuantizedTable:
+def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bits: int = 10,
+                     step: float | None = None) -> QuantizedTable:
     """Quantize ``table``.
 
     Parameters
@@ -135,6 +145,10 @@ def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bit
         the floor below which values are resolved only absolutely (default 1e-6).
     bits : int
         ``mantissa``: explicit significand bits kept, 0-52 (default 10, rel. error 2^-11).
+    step : float, optional
+        ``log-u16``: the code step in nats (default: the range over 65535).  A coarse step
+        such as 1/16 (rel. error <= 3.2 %) leaves few distinct codes, which deflate packs
+        tightly: this is the codec's compact setting.
     """
     values, mask = dense_values(table)
     values = np.where(mask[..., None], values, 0.0)
@@ -142,8 +156,8 @@ def encode_quantized(table: Table, mode: str = "log-u16", eps: float = 1e-6, bit
     if mode == "log-u16":
         if not 0.0 < eps < 1.0:
             raise CodecError(f"eps must lie in (0, 1); got {eps!r}")
-        codes, scalars = _encode_log(values, cmax, channel_scale(values, mask), eps)
-        params = {"mode": mode, "eps": float(eps)}
+        codes, scalars = _encode_log(values, cmax, channel_scale(values, mask), eps, step)
+        params = {"mode": mode, "eps": float(eps), "step": None if step is None else float(step)}
     elif mode == "float16":
         codes, scalars = _encode_f16(values, cmax)
         params = {"mode": mode}

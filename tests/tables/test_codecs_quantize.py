@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import h5py
 import numpy as np
 import pytest
@@ -11,7 +13,8 @@ from tables.codecs import CodecError, encode, load
 from tables.codecs.quantize import round_mantissa
 from tables.metrics import sample_pairs
 
-MODES = [("log-u16", {}), ("float16", {}), ("mantissa", {"bits": 10}), ("mantissa", {"bits": 4})]
+MODES = [("log-u16", {}), ("log-u16", {"step": 1 / 16}), ("float16", {}), ("mantissa", {"bits": 10}),
+         ("mantissa", {"bits": 4})]
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -69,3 +72,15 @@ def test_quantized_rejects_bad_parameters():
         encode(table, "quantized", mode="mantissa", bits=60)
     with pytest.raises(CodecError, match="eps"):
         encode(table, "quantized", mode="log-u16", eps=0.0)
+    with pytest.raises(CodecError, match="step"):
+        encode(table, "quantized", mode="log-u16", step=1e-9)
+
+
+def test_coarse_log_step_bound_and_compactness():
+    table = case_table("mix")
+    fine = encode(table, "quantized", mode="log-u16")
+    coarse = encode(table, "quantized", mode="log-u16", step=1 / 16)
+    assert coarse.error_bound()[0] == pytest.approx(math.expm1(1 / 32), rel=1e-9)
+    assert coarse.nbytes < 0.5 * fine.nbytes
+    eighth = encode(table, "quantized", mode="log-u16", step=1 / 8)
+    assert eighth._codes.dtype == np.uint8  # <= 255 codes: one byte each
