@@ -130,21 +130,53 @@ def test_instrument_time_is_modelled_move_settle_and_integration(ggx_run):
     assert np.allclose(gaps, moves + tau + det.readout_time + ranges, rtol=1e-9, atol=1e-9)
 
 
+def _cell_bound(campaign, a, b, delta: float) -> np.ndarray:
+    """|a - b| allowed per valid cell of two tables of the same sample: 4 σ of the difference,
+    twice the effect of a pose error ``delta`` (rad) and both calibrations' 3 u_k noise."""
+    from gonio.poses import from_directions
+    from gonio_campaign_helpers import perturbation
+
+    mask = np.asarray(a.mask)
+    wi, wo = a.param.directions(a.param.node_coords())
+    d_pose, _ = perturbation(campaign.sample, from_directions(wi[mask], wo[mask]), delta)
+    sa, sb = np.asarray(a.uncertainty)[mask], np.asarray(b.uncertainty)[mask]
+    return 4 * np.sqrt(sa**2 + sb**2) + 2 * d_pose
+
+
 def test_reductions_drop_readings_by_the_burnside_factor(tmp_path):
-    """Reciprocity + isotropy: planned poses drop from (n_t n_φ)² to the orbit count, error stays."""
+    """Reciprocity + isotropy: planned poses drop from (n_t n_φ)² to the orbit count, error stays.
+
+    The reduced table fills every cell of an orbit with its one reading; it matches the full
+    table cell by cell within the noise of two readings and twice the pose error of the
+    stages *including* the sample tilt (a tilted sample is not exactly isotropic: rotating a
+    pose about the instrument's axis moves it by up to 2 x tilt relative to the sample).
+    """
     n_t, n_p = 3, 6
     grid = {"kind": "grid", "n_theta": n_t, "n_phi": n_p}
-    full = run_campaign(make_campaign(tmp_path, "full", plan=grid), progress=False)
+    full_c = make_campaign(tmp_path, "full", plan=grid)
+    full = run_campaign(full_c, progress=False)
     red_c = make_campaign(tmp_path, "red", plan={**grid, "reciprocal": True, "isotropic": True})
     red = run_campaign(red_c, progress=False)
     planned = lambda s: s.readings + sum(v for k, v in s.blind.items() if k != "refused")  # noqa: E731
+    orbits = expected_count(n_t, n_p, Symmetry(reciprocal=True, isotropic=True))
     assert planned(full) == (n_t * n_p) ** 2
-    assert planned(red) == expected_count(n_t, n_p, Symmetry(reciprocal=True, isotropic=True))
-    assert planned(full) / planned(red) == pytest.approx((n_t * n_p) ** 2 / expected_count(n_t, n_p, Symmetry(True, True)))
-    rows = _rows(red_c.output)
-    noise = cosine_weighted_rel_rmse(np.zeros_like(rows["value"]), rows["uncertainty"], np.ones(len(rows)))
-    assert red.error <= full.error + 3 * noise + 2e-3, (red.error, full.error, noise)
-    assert red.valid_cells >= full.valid_cells  # symmetric images fill cells whose own pose is blind
+    assert planned(red) == orbits
+    assert red.readings < full.readings / 10
+    assert red.valid_cells >= full.valid_cells  # symmetric images fill the cells left out
+    a, b = tables.open(full_c.output)["measured"], tables.open(red_c.output)["measured"]
+    mask = np.asarray(a.mask)
+    assert np.all(np.asarray(b.mask)[mask])
+    cfg = InstrumentConfig()
+    stage = cfg.light_theta
+    delta = 2 * cfg.sample_tilt + 3 * stage.repeatability + stage.backlash + stage.encoder_resolution
+    allowed = _cell_bound(full_c, a, b, delta)
+    u = _calibration_rel(_rows(full_c.output)) + _calibration_rel(_rows(red_c.output))
+    va, vb = np.asarray(a.values)[mask], np.asarray(b.values)[mask]
+    allowed = allowed + 3 * u * np.abs(va)
+    assert np.all(np.abs(va - vb) <= allowed), np.max(np.abs(va - vb) / allowed)
+    wi, _ = a.param.directions(a.param.node_coords())
+    slack = float(np.linalg.norm(allowed * wi[mask][:, 2:3]) / np.linalg.norm(va * wi[mask][:, 2:3]))
+    assert red.error <= full.error + slack, (red.error, full.error, slack)
 
 
 def test_scene_plan_covers_every_query_within_tolerance(tmp_path):
@@ -179,9 +211,6 @@ def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
     (3 x repeatability + backlash + encoder step; the sample tilt is common) and both
     calibrations' 3 u_k noise; the cone averaging and everything systematic is common.
     """
-    from gonio.poses import from_directions
-    from gonio_campaign_helpers import perturbation
-
     plan = {"kind": "half_diff", "n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}
     clean_c = make_campaign(tmp_path, "clean", plan=plan)
     faults = {"motion": {"drop": 0.03, "corrupt": 0.02, "stall": 0.03, "reset": 0.005, "seed": 1},
@@ -197,13 +226,10 @@ def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
     assert np.array_equal(np.asarray(a.mask), np.asarray(b.mask))
     mask = np.asarray(a.mask)
     va, vb = np.asarray(a.values)[mask], np.asarray(b.values)[mask]
-    sa, sb = np.asarray(a.uncertainty)[mask], np.asarray(b.uncertainty)[mask]
     stage = InstrumentConfig().light_theta
-    wi, wo = a.param.directions(a.param.node_coords())
-    d_pose, _ = perturbation(clean_c.sample, from_directions(wi[mask], wo[mask]),
-                             3 * stage.repeatability + stage.backlash + stage.encoder_resolution)
     u = _calibration_rel(_rows(clean_c.output)) + _calibration_rel(_rows(faulty_c.output))
-    allowed = 4 * np.sqrt(sa**2 + sb**2) + 2 * d_pose + 3 * u * np.abs(va)
+    delta = 3 * stage.repeatability + stage.backlash + stage.encoder_resolution
+    allowed = _cell_bound(clean_c, a, b, delta) + 3 * u * np.abs(va)
     assert np.all(np.abs(va - vb) <= allowed), np.max(np.abs(va - vb) / allowed)
     assert np.max(np.abs(va - vb) / np.abs(va)) < 0.01
 
