@@ -101,7 +101,8 @@ def model_cases() -> list[tuple[str, object]]:
         ("mirror k=1e4", Mirror(Fresnel.conductor_nk(0.05, 1e4))),
         ("smooth-glass eta=1/1.5", SmoothGlass(1 / 1.5)),
         ("preset alum-bronze", preset("alum-bronze")),
-        ("mix lambertian+ggx a=1e-3", Mix([(0.5, Lambertian(0.9)), (0.5, Microfacet(Distribution("ggx", 1e-3, 1e-3), au))])),
+        ("mix lambertian+ggx a=1e-3",
+         Mix([(0.5, Lambertian(0.9)), (0.5, Microfacet(Distribution("ggx", 1e-3, 1e-3), au))])),
     ]
     for a in ALPHAS:
         cases.append((f"ggx Au a={a:g}", Microfacet(Distribution("ggx", a, a), au)))
