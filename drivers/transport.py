@@ -74,6 +74,9 @@ class Transport:
             raise ConnectionLostError(f"cannot open {self.url}: {exc}") from exc
         self._port = port
         self._fd = self._file_descriptor(port)
+        if self._fd is not None:
+            self._poller = select.poll()
+            self._poller.register(self._fd, select.POLLIN)
         self.flush_input()
 
     @staticmethod
@@ -226,8 +229,7 @@ class Transport:
     def _read_fd(self, remaining: float) -> bytes:
         fd = self._fd
         assert fd is not None
-        ready, _, _ = select.select([fd], [], [], remaining)
-        if not ready:
+        if not self._poller.poll(remaining * 1000.0):
             return b""
         try:
             data = os.read(fd, 4096)
