@@ -309,7 +309,8 @@ def connected(campaign: Campaign) -> Iterator[Connection]:
 
     mock = inst.get("mock", {})
     with start_mock(campaign.sample, seed=campaign.spec["seed"], time_scale=mock.get("time_scale", 0.0),
-                    ideal=mock.get("ideal", False), faults=mock.get("faults"), baudrate=mock.get("baud") or None) as rig:
+                    ideal=mock.get("ideal", False), faults=mock.get("faults"),
+                    baudrate=mock.get("baud") or None) as rig:
         with Gonioreflectometer.connect(rig.urls, **options) as gonio:
             yield Connection(gonio, np.asarray(ref) if ref else rig.reference_fr(), rig.exchange,
                              tuple(float(w) for w in rig.instrument.channel_wavelengths))

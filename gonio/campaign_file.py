@@ -94,7 +94,7 @@ SCHEMA = {
             "ideal": Field(bool, default=False),
             "baud": Field(int, default=0, lo=0, doc="0 = memory speed"),
             "restore_state": Field(bool, default=True,
-                                   doc="on resume, re-run the logged commands so the simulation continues as uninterrupted"),
+                                   doc="on resume, re-send the logged commands to the fresh mock"),
             "faults": Table(open=True, required=False),
         }, required=False),
     }, required=False),

@@ -103,7 +103,8 @@ class CampaignLog:
             return
         channels = int(ms[0].value.shape[0])
         if self.store is None:
-            wl = self.wavelengths_nm if self.wavelengths_nm is not None and len(self.wavelengths_nm) == channels else None
+            wl = self.wavelengths_nm
+            wl = wl if wl is not None and len(wl) == channels else None
             self.store = CampaignStore.create(self.path, channels, spec=self.spec, seed=self.seed, wavelengths_nm=wl)
         rows = new_batch(
             len(ms), self.store.channels,

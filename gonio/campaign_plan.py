@@ -191,4 +191,7 @@ def table_error(table: Table, truth: Any) -> float:
     return cosine_weighted_rel_rmse(truth.eval(wi, wo), np.asarray(table.values)[mask], wi[:, 2])
 
 
-__all__ = ["build_plan", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "grid_readings", "table_error", "reading_error", "scatter_bandwidth"]
+__all__ = [
+    "build_plan", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "grid_readings", "table_error",
+    "reading_error", "scatter_bandwidth",
+]

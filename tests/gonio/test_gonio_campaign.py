@@ -7,7 +7,6 @@ Grids are small and the mock runs at time scale 0 so the module stays well under
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -57,8 +56,8 @@ def test_isotropic_ggx_conductor_error_within_noise_and_resolution(ggx_run):
     The half/difference plan measures exactly the table's cell centres (commanded poses ==
     nodes), so each valid cell holds one calibrated reading and its error is that reading's.
     Where the beam footprint fits in the detector's field of view (r_beam / cos θ <= r_fov
-    for θi and, by reciprocity of the geometry, θo: θ <= 78° for 2 mm and 10 mm), a reading at commanded pose p
-    differs from f(p) by at most (per channel, ``gonio_campaign_helpers.error_bound``)
+    for θi and, by reciprocity of the geometry, θo: θ <= 78° for 2 mm and 10 mm), a reading
+    at commanded pose p differs from f(p) by at most (per channel, ``gonio_campaign_helpers.error_bound``)
 
         Δ(p) = 3 σ(p)                                   detector shot/read + monitor noise
              + ‖f(p + δ e_a) - f(p)‖_a                  pose error δ = tilt 0.02° + 3 x 0.01°
@@ -243,7 +242,8 @@ def test_campaign_on_named_ports_as_on_hardware(tmp_path):
 
     with serve(from_spec(GGX_GOLD), seed=4) as server:
         doc = {"instrument": {"ports": {k: server.ports[k] for k in ("motion", "detector", "lamp")}},
-               "sample": GGX_GOLD, "plan": {"kind": "in_plane", "theta_i_deg": [30.0], "theta_o_deg": [10.0, 30.0, 50.0]},
+               "sample": GGX_GOLD,
+               "plan": {"kind": "in_plane", "theta_i_deg": [30.0], "theta_o_deg": [10.0, 30.0, 50.0]},
                "calibration": {"reference": "none"}, "output": {"file": "ports.h5"}}
         campaign = check_campaign(doc, tmp_path / "ports.toml")
         assert not campaign.uses_mock
