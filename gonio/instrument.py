@@ -3,7 +3,8 @@
 :class:`Gonioreflectometer` drives the motion controller, the detector and the lamp through
 :mod:`drivers` and knows nothing of the simulation: the same class runs real hardware on
 ``/dev/ttyUSB0`` and the mock firmware on ptys (:mod:`gonio.mockrig` starts the latter and
-hands over its port URLs).  It offers what a campaign needs::
+hands over its port URLs; ``gonio.mockrig.mock_gonioreflectometer()`` is the one-line
+version).  It offers what a campaign needs::
 
     with Gonioreflectometer.connect(urls) as gonio:
         gonio.prepare(integration_time=0.05)          # home, lamp on, shutter open

@@ -4,7 +4,8 @@ This is the only module of the acquisition layer that knows the simulation.
 :func:`start_mock` serves :func:`drivers.mock.serve` firmware bound to a
 :class:`sim.instrument.VirtualInstrument` measuring ``sample``; the campaign then connects a
 :class:`gonio.instrument.Gonioreflectometer` to :attr:`MockRig.urls` exactly as it would to
-``/dev/ttyUSB0``.  :meth:`MockRig.exchange` is the rig's sample changer (it mounts the
+``/dev/ttyUSB0``.  :func:`mock_gonioreflectometer` does both in one ``with``.
+:meth:`MockRig.exchange` is the rig's sample changer (it mounts the
 Spectralon reference for calibration) and :meth:`MockRig.reference_fr` the reference's f_r
 at the instrument's channel wavelengths.
 """
@@ -12,8 +13,9 @@ at the instrument's channel wavelengths.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,6 +91,23 @@ def start_mock(sample: Any, *, seed: int = 0, time_scale: float = 0.0, ideal: bo
     return MockRig(server)
 
 
+@contextmanager
+def mock_gonioreflectometer(sample: Any = None, *, timeout: float = 0.5, retries: int = 3,
+                            **mock_options: Any) -> Iterator[tuple[Any, MockRig]]:
+    """A :class:`~gonio.instrument.Gonioreflectometer` connected to a fresh embedded mock.
+
+    ``with mock_gonioreflectometer(sample) as (gonio, rig): gonio.prepare(); ...``; the
+    sample defaults to a Lambertian of albedo 0.5, ``mock_options`` go to :func:`start_mock`.
+    Both are closed on exit.
+    """
+    from gonio.instrument import Gonioreflectometer
+    from sim.brdf import Lambertian
+
+    with start_mock(sample if sample is not None else Lambertian(0.5), **mock_options) as rig:
+        with Gonioreflectometer.connect(rig.urls, timeout=timeout, retries=retries) as gonio:
+            yield gonio, rig
+
+
 def warm_up(sample: Any, config: InstrumentConfig) -> None:
     """Take one reading of ``sample`` on a throwaway instrument, so that the kernels are
     compiled before the firmware serves (a first-reading compile would time out requests)."""
@@ -107,4 +126,4 @@ def instrument_config(ideal: bool = False) -> InstrumentConfig:
     return InstrumentConfig.ideal() if ideal else InstrumentConfig()
 
 
-__all__ = ["MockRig", "start_mock", "instrument_config", "CALIBRATION_POSES"]
+__all__ = ["MockRig", "start_mock", "mock_gonioreflectometer", "instrument_config", "warm_up", "CALIBRATION_POSES"]

@@ -60,6 +60,15 @@ def test_recovers_stalls_resets_and_saturation():
     assert gonio.recoveries.get("saturated", 0) > 0
 
 
+def test_mock_convenience_connects_and_closes():
+    from gonio.mockrig import mock_gonioreflectometer
+
+    with mock_gonioreflectometer(seed=3) as (gonio, rig):
+        gonio.prepare()
+        assert gonio.measure_at(Pose.from_degrees(0, 0, 45, 180)).value[0] == pytest.approx(0.5 / math.pi, rel=0.05)
+    assert rig.server.wait(0)  # closed
+
+
 def test_connect_needs_every_port():
     with pytest.raises(InstrumentError, match="lamp"):
         Gonioreflectometer.connect({"motion": "loop://", "detector": "loop://"})
