@@ -3,7 +3,8 @@
 :func:`run_campaign` drives the plan generator (:mod:`gonio.messages`): ``Move`` and
 ``Measure`` go to a :class:`~gonio.instrument.Gonioreflectometer` (the embedded mock of
 :mod:`gonio.mockrig` unless ``[instrument] ports`` are given), each reading is logged and
-flushed as it arrives (:mod:`gonio.campaign_log`), ``Calibrate`` measures the reference,
+flushed as it arrives (every ``[output] flush_every`` readings and at each ``Checkpoint``;
+:mod:`gonio.campaign_log`), ``Calibrate`` measures the reference,
 ``Blind`` poses are counted by reason and skipped.  With ``resume=True`` the logged
 readings are sent back to the plan for the ``Measure`` of their pose, without
 moving or measuring, until the log is exhausted; then the campaign continues live, so no
@@ -148,6 +149,8 @@ class Session:
         self.t_base = log.t_base  #: instrument time of earlier sessions
         self.t_last = log.t_base
         self.live = 0
+        self.flush_every = campaign.spec["output"].get("flush_every", 1)
+        self.pending: tuple[list[Measurement], list[float]] = ([], [])
         cal = campaign.spec.get("calibration", {})
         self.cal_repeats = cal.get("repeats", 2)
         self.cal_reference = cal.get("reference", "spectralon")
@@ -206,7 +209,16 @@ class Session:
             self.calibrate()
         elif isinstance(msg, msgs.Blind):
             self.blind[msg.reason] = self.blind.get(msg.reason, 0) + 1
-        return None  # Move is done with its Measure (skipped when replayed); Checkpoint: flushed already
+        elif isinstance(msg, msgs.Checkpoint):
+            self.flush()
+        return None  # Move is done with its Measure (skipped when replayed)
+
+    def flush(self) -> None:
+        """Append the readings not yet logged (one log batch) and flush them to disk."""
+        ms, ts = self.pending
+        if ms:
+            self.log.append(ms, ts)
+            self.pending = ([], [])
 
     def measure(self, msg: msgs.Measure) -> Any:
         row = self.log.logged_measure(msg.pose)
@@ -224,7 +236,10 @@ class Session:
             nan = np.full(np.shape(self.reference) or (1,), np.nan)
             m = Measurement(msg.pose, (np.nan,) * 4, nan, nan, REFUSED_RANGE, ("BLIND",), self.t_last, False)
         t = self.t_instrument(m) if np.isfinite(m.value).all() else self.t_last
-        self.log.append([m], [t])
+        self.pending[0].append(m)
+        self.pending[1].append(t)
+        if len(self.pending[0]) >= self.flush_every:
+            self.flush()
         self.t_last, self.live = t, self.live + 1
         self._tick()
         return None if "BLIND" in m.flags else m.value * self.factor
@@ -239,6 +254,7 @@ class Session:
         if rows is not None:
             self.factor = calibration_factor(self.reference, rows["value"], rows["uncertainty"])[0]
             return
+        self.flush()  # the log keeps the order in which the instrument was commanded
         result = self.gonio.calibrate(self.reference, CALIBRATION_POSES, self.cal_repeats, self.exchange)
         times = [self.t_instrument(m) for m in result.readings]
         self.log.append(result.readings, times, calibration=True)
@@ -354,6 +370,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         except Paused:
             summary.paused = True
         finally:
+            session.flush()
             bar.close()
         rows = log.readings()
         summary.blind, summary.recoveries = session.blind, dict(gonio.recoveries)

@@ -119,6 +119,8 @@ SCHEMA = {
         "shape": Field(list, default=[], items=int, lo=1, hi=360),
         "pose": Field(str, default="commanded", choices=("commanded", "actual")),
         "exr": Field(str, default="", doc="EXR preview written next to the file ('' = none)"),
+        "flush_every": Field(int, default=1, lo=1, hi=100_000,
+                             doc="readings per log append (and at every plan checkpoint); a kill loses fewer"),
     }),
 }
 

@@ -1,9 +1,10 @@
 """The campaign's measurement log as the runner sees it: append as readings arrive, replay on resume.
 
 Rows go to :class:`tables.store.CampaignStore` (created on the first reading, when the
-channel count is known).  Every measurement is appended and flushed as it arrives (one log
-batch per reading), a calibration as one batch of ``FLAG_CALIBRATION`` rows, so ``kill -9``
-loses at most the reading being taken.  On resume the verified prefix is read back: the
+channel count is known).  The runner appends measurements as they arrive (one log batch per
+reading by default, ``[output] flush_every``), a calibration as one batch of
+``FLAG_CALIBRATION`` rows; each append is flushed, so ``kill -9`` loses at most the
+readings not yet appended.  On resume the verified prefix is read back: the
 j-th calibration batch answers the plan's j-th ``Calibrate``, and a ``Measure`` gets back
 the logged reading of its pose (:meth:`CampaignLog.logged_measure`), whatever order the
 resumed plan measures its batch in.

@@ -20,6 +20,7 @@ import time
 from collections import Counter
 
 import numpy as np
+import pytest
 
 import tables
 from gonio.campaign import run_campaign
@@ -34,9 +35,9 @@ PLAN = {"kind": "half_diff", "n_theta_h": 6, "n_theta_d": 6, "n_phi_d": 6, "batc
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _write(tmp_path, name: str) -> str:
-    doc = {"name": name, "seed": 5, "sample": GGX_GOLD,
-           "plan": PLAN, "detector": {"integration_time_s": 0.05}, "output": {"file": f"{name}.h5"}}
+def _write(tmp_path, name: str, flush_every: int = 1) -> str:
+    doc = {"name": name, "seed": 5, "sample": GGX_GOLD, "plan": PLAN, "detector": {"integration_time_s": 0.05},
+           "output": {"file": f"{name}.h5", "flush_every": flush_every}}
     path = tmp_path / f"{name}.toml"
     path.write_text(to_toml(doc))
     return str(path)
@@ -76,9 +77,14 @@ def _planned_poses(campaign) -> Counter:
     return Counter(pose_key(m.pose) for m in build_plan(campaign.spec["plan"]) if isinstance(m, Measure))
 
 
-def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_table(tmp_path):
-    """SIGKILL the campaign subprocess at random log sizes (>= 3 times), resume, compare."""
-    toml = _write(tmp_path, "killed")
+@pytest.mark.parametrize("flush_every", [1, 5])
+def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_table(tmp_path, flush_every):
+    """SIGKILL the campaign subprocess at random log sizes (>= 3 times), resume, compare.
+
+    With ``flush_every = 5`` a kill also loses readings that were taken but not yet logged;
+    the resume measures them again and still gets the uninterrupted run's values.
+    """
+    toml = _write(tmp_path, "killed", flush_every)
     campaign = load_campaign(toml)
     out = str(campaign.output)
     planned = _planned_poses(campaign)
@@ -111,7 +117,7 @@ def test_sigkill_at_random_points_then_resume_gives_the_uninterrupted_table(tmp_
     assert logged == planned, "every planned reading must be logged exactly once"
     assert np.array_equal(rows["seq"], np.arange(len(rows)))
 
-    clean_toml = _write(tmp_path, "clean")
+    clean_toml = _write(tmp_path, "clean", flush_every)
     run_campaign(load_campaign(clean_toml), progress=False)
     a = tables.open(str(load_campaign(clean_toml).output))["measured"]
     b = tables.open(out)["measured"]
