@@ -40,7 +40,7 @@ CONFIGS = [
     ("lossless", {}),
     ("quantized", {"mode": "log-u16"}),
     ("quantized", {"mode": "log-u16", "step": 1 / 16}),
-    ("quantized", {"mode": "log-u16", "step": 1 / 32}),
+    ("quantized", {"mode": "log-u16", "step": 1 / 12, "eps": 1e-2}),
     ("quantized", {"mode": "float16"}),
     ("quantized", {"mode": "mantissa", "bits": 6}),
     ("quantized", {"mode": "mantissa", "bits": 3}),
