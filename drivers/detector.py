@@ -9,8 +9,7 @@ and repeats the operation, so a reset is recovered transparently.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Callable, TypeVar
+from typing import Callable, NamedTuple, TypeVar
 
 from drivers.device import Device
 from drivers.errors import BusyError, DeviceResetError, DriverError, DriverTimeoutError, ProtocolError, SaturationError
@@ -22,8 +21,7 @@ T = TypeVar("T")
 OVERFLOW = "OVER"
 
 
-@dataclass(frozen=True)
-class Reading:
+class Reading(NamedTuple):
     """One detector reading as sent by the device.
 
     Attributes

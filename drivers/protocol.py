@@ -35,8 +35,11 @@ FLAGS = frozenset({"FS", "FD", "WL", "WH", "WR", "FO"})
 
 _REQUEST_START = REQUEST_START.encode("ascii")
 _REPLY_START = REPLY_START.encode("ascii")
-#: Every two-digit upper-case hex string, as bytes -> its value.
+#: Every two-digit upper-case hex string, as bytes -> its value, and back.
 _HEX_VALUES = {b"%02X" % i: i for i in range(256)}
+_HEX_TEXT = [b"%02X" % i for i in range(256)]
+#: Two-digit decimal texts of 0-99 (reply address and message id).
+_ID_TEXT = ["%02d" % i for i in range(100)]
 
 
 class Request(NamedTuple):
@@ -120,23 +123,23 @@ def lrc(body: bytes) -> int:
     return -sum(body) & 0xFF
 
 
-def _check_tokens(tokens: Sequence[str], what: str) -> None:
-    """Every token is a non-empty run of printable ASCII without spaces (one pass)."""
+def _words(tokens: Sequence[str], what: str) -> str:
+    """The tokens joined by spaces, each checked to be non-empty printable ASCII without spaces."""
     text = " ".join(tokens)
     if text.isascii() and text.isprintable() and "" not in tokens and text.count(" ") == len(tokens) - 1:
-        return
+        return text
     bad = next(t for t in tokens if not t or not t.isascii() or not t.isprintable() or " " in t)
     raise ProtocolError(f"{what} {bad!r} must be a non-empty printable ASCII token without spaces")
 
 
-def _frame(start: bytes, tokens: Sequence[str], checksum: bool) -> bytes:
-    body = " ".join(tokens).encode("ascii")
-    if not checksum and _looks_checksummed(body):
-        raise ProtocolError(f"line {body!r} would read as carrying a checksum; send it with one")
-    line = start + body
+def _frame(start: bytes, text: str, checksum: bool) -> bytes:
+    body = text.encode("ascii")
     if checksum:
-        line += b":%02X" % lrc(body)
-    line += b"\r\n"
+        line = b"%s%s:%s\r\n" % (start, body, _HEX_TEXT[-sum(body) & 0xFF])
+    elif _looks_checksummed(body):
+        raise ProtocolError(f"line {body!r} would read as carrying a checksum; send it with one")
+    else:
+        line = b"%s%s\r\n" % (start, body)
     if len(line) > MAX_LINE:
         raise ProtocolError(f"line of {len(line)} bytes exceeds the {MAX_LINE}-byte bound")
     return line
@@ -157,17 +160,13 @@ def encode_request(req: Request) -> bytes:
         A field out of range, a token with spaces or non-printable characters, or a line
         longer than :data:`MAX_LINE`.
     """
-    _bounded(req.address, 0, 99, "address")
-    _bounded(req.axis, 0, 9, "axis")
-    _bounded(req.msg_id, 0, 99, "message id")
-    head = (str(req.address), str(req.axis), str(req.msg_id))
-    if req.command == "":
-        if req.args:
+    address, axis, msg_id, command, args, checksum = req
+    head = f"{_bounded(address, 0, 99, 'address')} {_bounded(axis, 0, 9, 'axis')} {_bounded(msg_id, 0, 99, 'message id')}"
+    if command == "":
+        if args:
             raise ProtocolError("a status poll (empty command) takes no arguments")
-        return _frame(_REQUEST_START, head, req.checksum)
-    words = (req.command, *req.args)
-    _check_tokens(words, "token")
-    return _frame(_REQUEST_START, head + words, req.checksum)
+        return _frame(_REQUEST_START, head, checksum)
+    return _frame(_REQUEST_START, f"{head} {_words((command, *args), 'token')}", checksum)
 
 
 def encode_reply(rep: Reply) -> bytes:
@@ -178,26 +177,21 @@ def encode_reply(rep: Reply) -> bytes:
     ProtocolError
         A field out of range, an unknown flag or reason, or a malformed data token.
     """
-    _bounded(rep.address, 0, 99, "address")
-    _bounded(rep.axis, 0, 9, "axis")
-    msg_id = NO_ID if rep.msg_id is None else "%02d" % _bounded(rep.msg_id, 0, 99, "message id")
-    unknown = set(rep.flags) - FLAGS
-    if unknown:
-        raise ProtocolError(f"unknown warning flags {sorted(unknown)}; known: {sorted(FLAGS)}")
-    if not rep.ok and (not rep.data or rep.data[0] not in REASONS):
+    address, axis, msg_id, ok, busy, flags, data, checksum = rep
+    _bounded(address, 0, 99, "address")
+    _bounded(axis, 0, 9, "axis")
+    ident = NO_ID if msg_id is None else _ID_TEXT[_bounded(msg_id, 0, 99, "message id")]
+    if flags and not FLAGS.issuperset(flags):
+        raise ProtocolError(f"unknown warning flags {sorted(set(flags) - FLAGS)}; known: {sorted(FLAGS)}")
+    if not ok and (not data or data[0] not in REASONS):
         raise ProtocolError(f"a rejection needs a reason code first, one of {sorted(REASONS)}")
-    if rep.data:
-        _check_tokens(rep.data, "data token")
-    tokens = (
-        "%02d" % rep.address,
-        str(rep.axis),
-        msg_id,
-        "OK" if rep.ok else "RJ",
-        "BUSY" if rep.busy else "IDLE",
-        ",".join(rep.flags) if rep.flags else NO_FLAGS,
-        *rep.data,
+    text = (
+        f"{_ID_TEXT[address]} {axis} {ident} {'OK' if ok else 'RJ'} {'BUSY' if busy else 'IDLE'} "
+        f"{','.join(flags) if flags else NO_FLAGS}"
     )
-    return _frame(_REPLY_START, tokens, rep.checksum)
+    if data:
+        text = f"{text} {_words(data, 'data token')}"
+    return _frame(_REPLY_START, text, checksum)
 
 
 def _looks_checksummed(body: bytes) -> bool:
@@ -260,12 +254,12 @@ def decode_request(line: bytes) -> Request:
     if len(tokens) < 3:
         raise ProtocolError(f"a request needs address, axis and message id, got {tokens}")
     return Request(
-        address=_small_int(tokens[0], 0, 99, "address"),
-        axis=_small_int(tokens[1], 0, 9, "axis"),
-        msg_id=_small_int(tokens[2], 0, 99, "message id"),
-        command=tokens[3] if len(tokens) > 3 else "",
-        args=tuple(tokens[4:]),
-        checksum=checksum,
+        _small_int(tokens[0], 0, 99, "address"),
+        _small_int(tokens[1], 0, 9, "axis"),
+        _small_int(tokens[2], 0, 99, "message id"),
+        tokens[3] if len(tokens) > 3 else "",
+        tuple(tokens[4:]),
+        checksum,
     )
 
 
@@ -284,9 +278,8 @@ def _decode_flags(token: str) -> tuple[str, ...]:
     if token == NO_FLAGS:
         return ()
     flags = tuple(token.split(","))
-    unknown = set(flags) - FLAGS
-    if unknown:
-        raise ProtocolError(f"unknown warning flags {sorted(unknown)} in {token!r}")
+    if not FLAGS.issuperset(flags):
+        raise ProtocolError(f"unknown warning flags {sorted(set(flags) - FLAGS)} in {token!r}")
     return flags
 
 
@@ -306,15 +299,16 @@ def decode_reply(line: bytes) -> Reply:
     data = tuple(tokens[6:])
     if not ok and (not data or data[0] not in REASONS):
         raise ProtocolError(f"rejection without a known reason code: {tokens}")
+    ident = tokens[2]
     return Reply(
-        address=_small_int(tokens[0], 0, 99, "address"),
-        axis=_small_int(tokens[1], 0, 9, "axis"),
-        msg_id=None if tokens[2] == NO_ID else _small_int(tokens[2], 0, 99, "message id"),
-        ok=ok,
-        busy=_choice(tokens[4], _BUSY),
-        flags=_decode_flags(tokens[5]),
-        data=data,
-        checksum=checksum,
+        _small_int(tokens[0], 0, 99, "address"),
+        _small_int(tokens[1], 0, 9, "axis"),
+        None if ident == NO_ID else _small_int(ident, 0, 99, "message id"),
+        ok,
+        _choice(tokens[4], _BUSY),
+        _decode_flags(tokens[5]),
+        data,
+        checksum,
     )
 
 
