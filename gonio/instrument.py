@@ -329,12 +329,16 @@ class _Dark(Exception):
 
 
 def _joined(parts: list, first) -> object:
-    """One all-channel reading from single-channel readings (in channel order)."""
+    """One all-channel reading from single-channel readings (in channel order); the pose and
+    time are those of the first one taken."""
+    fields = dict(value=tuple(p.value[0] for p in parts), uncertainty=tuple(p.uncertainty[0] for p in parts),
+                  gain_range=tuple(p.gain_range[0] for p in parts),
+                  flags=tuple(sorted({f for p in parts for f in p.flags})))
+    if hasattr(first, "_replace"):  # drivers.Reading is a NamedTuple
+        return first._replace(**fields)
     from dataclasses import replace
 
-    return replace(first, value=tuple(p.value[0] for p in parts), uncertainty=tuple(p.uncertainty[0] for p in parts),
-                   gain_range=tuple(p.gain_range[0] for p in parts),
-                   flags=tuple(sorted({f for p in parts for f in p.flags})))
+    return replace(first, **fields)
 
 
 def _measurement(pose: Pose, reading, retried: bool) -> Measurement:
