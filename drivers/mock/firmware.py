@@ -114,6 +114,9 @@ class Firmware:
         """Active warning flags for ``axis`` (latched ones included)."""
         return tuple(sorted(self.latched))
 
+    def rejected(self, reason: str) -> None:
+        """Called when a command is refused (hook; no-op here)."""
+
     def reset_device(self) -> None:
         """Power-cycle: forget settings; the ``WR`` flag records it."""
         self.latched = {"WR"}
@@ -137,6 +140,7 @@ class Firmware:
             ok = True
         except Reject as rej:
             data, ok = (rej.reason,), False
+            self.rejected(rej.reason)
         return self.reply(req, ok, data)
 
     def reply(self, req: Request, ok: bool, data: tuple[str, ...]) -> bytes:

@@ -63,9 +63,11 @@ class MotionFirmware(Firmware):
     def _memo(self, name: str, compute: Callable[[], Any]) -> Any:
         """``compute()`` cached while neither the clock nor the motion state changed.
 
-        Encoder positions, busy and homed states are pure functions of the stage state
-        (changed only by this firmware's commands, which call :meth:`_moved`) and of the
-        instrument time, so a repeated query between commands costs no recomputation.
+        Encoder positions, busy, homed and fault states are functions of the stage state
+        (changed by this firmware's commands, which call :meth:`_moved`) and of the
+        instrument time, so a repeated query between commands costs no recomputation.  A
+        change made behind the firmware's back (a driver fault injected straight into the
+        instrument) shows at the latest after the first refused command.
         """
         key = (self.instrument.now, self._version)
         hit = self._cache.get(name)
@@ -81,11 +83,15 @@ class MotionFirmware(Firmware):
         self._targets = targets
         self.clock.motion_started()
 
+    def rejected(self, reason: str) -> None:
+        """A refusal may reveal a state change made behind the firmware (a driver fault)."""
+        self._version += 1
+
     def busy(self, axis: int) -> bool:
         return self._memo("busy", lambda: simapi.busy(self.instrument))
 
     def flags(self, axis: int) -> tuple[str, ...]:
-        current = self.latched | simapi.fault_flags(self.instrument)
+        current = self.latched | self._memo("faults", lambda: simapi.fault_flags(self.instrument))
         homed = self._memo("homed", lambda: self.instrument.homed)
         if not all(homed[a] for a in self._axes_of(axis)):
             current.add("WH")
