@@ -40,6 +40,7 @@ from gonio.errors import CampaignError, UnreachablePoseError
 from gonio.instrument import Gonioreflectometer, Measurement
 from sim.instrument import CALIBRATION_POSES
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED
+from tables.store import compact as compact_file
 
 #: ``range`` of a log row for a pose the instrument refused (no reading was taken).
 REFUSED_RANGE = -1
@@ -378,22 +379,10 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         if not summary.paused:
             _finish(summary, campaign, log, rows, ref, link.wavelengths_nm)
     if not summary.paused and campaign.output.exists():
-        compact(campaign.output)
+        compact_file(campaign.output)
     summary.wall_time_s = time.monotonic() - wall0
     summary.bytes = os.path.getsize(campaign.output) if campaign.output.exists() else 0
     return summary
-
-
-def compact(path: os.PathLike) -> None:
-    """Rewrite a finished campaign file without the space its per-reading appends left behind.
-
-    Every flushed append rewrites the log's last chunk elsewhere in the file; copying the
-    objects into a fresh file (what :mod:`tables.store` does to recover a crashed file)
-    reclaims it.
-    """
-    from tables.store import _copy_through_swmr
-
-    _copy_through_swmr(os.fspath(path))
 
 
 def _fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: float) -> None:
@@ -427,4 +416,4 @@ def _finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, r
 
 
 __all__ = ["Summary", "Paused", "Connection", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session",
-           "operator_exchange", "compact"]
+           "operator_exchange"]
