@@ -1,7 +1,8 @@
 """The round-trip module runs unchanged against ports named in the environment.
 
-A mock served by this process (TCP and pty) stands in for real hardware: the module is run
-in a child pytest with ``GONIO_TEST_PORTS`` set, exactly as it would be on a rig.
+A mock served by this process (TCP, pty, daisy chain) stands in for real hardware: the
+module is run in a child pytest with ``GONIO_TEST_PORTS`` or ``GONIO_TEST_PORT`` set,
+exactly as it would be on a rig.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
 from sim.brdf import Lambertian
 
 from drivers.mock import serve
@@ -18,11 +20,16 @@ from drivers.mock import serve
 HERE = pathlib.Path(__file__).resolve().parent
 
 
-def test_roundtrip_module_against_environment_ports():
-    with serve(Lambertian(0.5), tcp=True) as server:
-        urls = {"motion": server.urls["motion-tcp"], "detector": server.ports["detector"], "lamp": server.urls["lamp-tcp"]}
-        env = dict(os.environ, GONIO_TEST_PORTS=",".join(f"{k}={v}" for k, v in urls.items()))
-        env.pop("GONIO_TEST_PORT", None)
+@pytest.mark.parametrize("variable", ["GONIO_TEST_PORTS", "GONIO_TEST_PORT"])
+def test_roundtrip_module_against_environment_ports(variable):
+    with serve(Lambertian(0.5), tcp=True, chain=True) as server:
+        if variable == "GONIO_TEST_PORTS":  # one port per device, TCP and pty mixed
+            urls = {"motion": server.urls["motion-tcp"], "detector": server.ports["detector"], "lamp": server.urls["lamp-tcp"]}
+            value = ",".join(f"{k}={v}" for k, v in urls.items())
+        else:  # all three devices daisy-chained on one port
+            value = server.ports["chain"]
+        env = {k: v for k, v in os.environ.items() if not k.startswith("GONIO_TEST_PORT")}
+        env[variable] = value
         result = subprocess.run(
             [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(HERE / "test_drivers_roundtrip.py")],
             env=env, capture_output=True, text=True, timeout=120, cwd=HERE.parents[1],

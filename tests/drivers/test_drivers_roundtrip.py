@@ -8,6 +8,7 @@ comparisons with the simulated instrument's truth are made only when ``truth`` i
 
 from __future__ import annotations
 
+import contextlib
 import math
 import pathlib
 import re
@@ -22,7 +23,6 @@ from drivers.protocol import decode_reply, decode_request
 from drivers.transport import Transport
 
 PROTOCOL_MD = pathlib.Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
-DEVICE_OF_ADDRESS = {1: "motion", 2: "detector", 3: "lamp"}
 #: Generous: these tests check content, not timing (real hardware may be slow to answer).
 TIMEOUT = 5.0
 
@@ -64,16 +64,38 @@ def test_the_document_has_examples_for_every_device():
     assert devices == {1, 2, 3}
 
 
-def power_up(ports: dict[str, str]) -> None:
+@contextlib.contextmanager
+def open_devices(ports: dict[str, str]):
+    """The three drivers; devices daisy-chained on one port share its transport."""
+    links: dict[str, Transport] = {}
+    try:
+        for url in ports.values():
+            if url not in links:
+                links[url] = Transport(url)
+        yield (
+            MotionController(links[ports["motion"]], timeout=TIMEOUT),
+            Detector(links[ports["detector"]], timeout=TIMEOUT),
+            Lamp(links[ports["lamp"]], timeout=TIMEOUT),
+        )
+    finally:
+        for link in links.values():
+            link.close()
+
+
+@pytest.fixture
+def devices(ports):
+    with open_devices(ports) as trio:
+        yield trio
+
+
+def power_up(devices) -> None:
     """Put every device in its power-up state: controller reset, detector and lamp ``*RST``."""
-    with MotionController(ports["motion"], timeout=TIMEOUT) as motion, Detector(
-        ports["detector"], timeout=TIMEOUT
-    ) as detector, Lamp(ports["lamp"], timeout=TIMEOUT) as lamp:
-        motion.reset()
-        motion.clear_warnings()
-        for device in (detector, lamp):
-            device.request("*RST", check_flags=False)
-            device.request("*CLS", check_flags=False)
+    motion, detector, lamp = devices
+    motion.reset()
+    motion.clear_warnings()
+    for device in (detector, lamp):
+        device.request("*RST", check_flags=False)
+        device.request("*CLS", check_flags=False)
 
 
 def test_every_firmware_command_has_a_documented_example():
@@ -94,42 +116,34 @@ def test_every_firmware_command_has_a_documented_example():
         assert (1, *sub) in shown, sub
 
 
-def prepare(ports: dict[str, str], address: int) -> None:
+def prepare(devices, address: int) -> None:
     """The state the detector examples assume: homed stages, lamp on, shutter open."""
+    motion, _, lamp = devices
     if address == 2:
-        with MotionController(ports["motion"], timeout=TIMEOUT) as motion, Lamp(ports["lamp"]) as lamp:
-            motion.home()
-            lamp.set_output(True)
-            lamp.set_shutter(True)
+        motion.home()
+        lamp.set_output(True)
+        lamp.set_shutter(True)
 
 
-def test_documented_exchanges_replay(ports):
-    power_up(ports)
+def test_documented_exchanges_replay(devices):
+    power_up(devices)
     for block in documented_exchanges():
         address = decode_request(block[0][0]).address
-        prepare(ports, address)
-        with Transport(ports[DEVICE_OF_ADDRESS[address]]) as link:
-            for request, expected in block:
-                decode_request(request)  # the example itself is a valid frame
-                link.write(request + b"\r\n")
-                try:
-                    got = decode_reply(link.read_line(TIMEOUT))
-                except DriverTimeoutError as exc:
-                    raise AssertionError(f"no reply to the documented {request!r}") from exc
-                want = decode_reply(expected)
-                assert same_shape(got, want), f"{request!r}: got {got}, documented {expected!r}"
+        prepare(devices, address)
+        link = devices[address - 1].transport
+        for request, expected in block:
+            decode_request(request)  # the example itself is a valid frame
+            link.write(request + b"\r\n")
+            try:
+                got = decode_reply(link.read_line(TIMEOUT))
+            except DriverTimeoutError as exc:
+                raise AssertionError(f"no reply to the documented {request!r}") from exc
+            want = decode_reply(expected)
+            assert same_shape(got, want), f"{request!r}: got {got}, documented {expected!r}"
 
 
-@pytest.fixture
-def devices(ports):
-    with MotionController(ports["motion"], timeout=TIMEOUT) as m, Detector(
-        ports["detector"], timeout=TIMEOUT
-    ) as d, Lamp(ports["lamp"], timeout=TIMEOUT) as lamp:
-        yield m, d, lamp
-
-
-def test_motion_commands(ports, devices, truth):
-    power_up(ports)
+def test_motion_commands(devices, truth):
+    power_up(devices)
     motion = devices[0]
     assert motion.identify().startswith("GONIO-MC4")
     assert not motion.status().homed
@@ -163,8 +177,8 @@ def test_motion_commands(ports, devices, truth):
     assert set(motion.clear_warnings()) == {"WH", "WR"}
 
 
-def test_detector_commands(ports, devices, truth):
-    power_up(ports)
+def test_detector_commands(devices, truth):
+    power_up(devices)
     motion, detector, lamp = devices
     motion.home()
     lamp.set_output(True)
@@ -193,8 +207,8 @@ def test_detector_commands(ports, devices, truth):
     assert detector.count() == 0 and detector.gain_range() == "auto"
 
 
-def test_lamp_commands(ports, devices):
-    power_up(ports)
+def test_lamp_commands(devices):
+    power_up(devices)
     lamp = devices[2]
     assert lamp.identify().startswith("GONIO,QTH")
     lamp.set_output(True)
