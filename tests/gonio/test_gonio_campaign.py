@@ -45,7 +45,11 @@ def _measured(rows, reference):
 def ggx_run(tmp_path_factory):
     """One isotropic half/difference campaign on a GGX gold conductor (shared by two tests)."""
     tmp = tmp_path_factory.mktemp("ggx")
-    campaign = make_campaign(tmp, "ggx", plan={"kind": "half_diff", "n_theta_h": 6, "n_theta_d": 6, "n_phi_d": 6})
+    # A generous reply timeout: on a loaded machine a slow reply would otherwise make the
+    # driver re-trigger a reading, which really costs instrument time but is not what the
+    # time-accounting test below models.
+    campaign = make_campaign(tmp, "ggx", plan={"kind": "half_diff", "n_theta_h": 6, "n_theta_d": 6, "n_phi_d": 6},
+                             instrument={"timeout_s": 10.0})
     summary = run_campaign(campaign, progress=False)
     return campaign, summary, _rows(campaign.output)
 

@@ -36,8 +36,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _write(tmp_path, name: str, flush_every: int = 1) -> str:
+    # A generous reply timeout: under load a slow reply would make the driver re-trigger a
+    # reading, which shifts the mock's noise stream and so the table the test compares.
     doc = {"name": name, "seed": 5, "sample": GGX_GOLD, "plan": PLAN, "detector": {"integration_time_s": 0.05},
-           "output": {"file": f"{name}.h5", "flush_every": flush_every}}
+           "instrument": {"timeout_s": 10.0}, "output": {"file": f"{name}.h5", "flush_every": flush_every}}
     path = tmp_path / f"{name}.toml"
     path.write_text(to_toml(doc))
     return str(path)
