@@ -178,6 +178,7 @@ class MotionFirmware(Firmware):
         if args:
             simapi.clear_faults(self.instrument)
             self.latched.clear()
+            self._version += 1  # the cached fault flags are stale now
         return ("%02d" % len(active), *active)
 
     def system(self, req: Request) -> tuple[str, ...]:

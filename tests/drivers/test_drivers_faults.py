@@ -176,9 +176,31 @@ def test_stall_and_limit_are_raised_then_cleared(truth, motion, kind, error, fla
     with pytest.raises(error):  # latched: moves are refused until cleared
         motion.move_to(POSE)
     assert flag in motion.clear_warnings()
+    assert flag not in motion.status().flags
     motion.home()
     motion.move_to(POSE)
     assert motion.positions()["detector_phi"] == pytest.approx(3.6, abs=1e-3)
+
+
+def test_documented_stall_exchange_replays(truth, motion):
+    import pathlib
+    import re
+
+    from drivers.protocol import decode_reply
+    from drivers.transport import Transport
+
+    doc = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    (block,) = re.findall(r"```text stall\n(.*?)```", doc, flags=re.S)
+    lines = [ln[2:].encode() for ln in block.splitlines() if ln[:2] in ("> ", "< ")]
+    faults(truth, "motion", stall=1.0)
+    with Transport(truth.ports["motion"]) as link:
+        for k, (request, expected) in enumerate(zip(lines[::2], lines[1::2])):
+            link.write(request + b"\r\n")
+            got, want = decode_reply(link.read_line(2.0)), decode_reply(expected)
+            faults(truth, "motion")  # only the first move stalls
+            assert (got.ok, got.busy, got.flags, got.data[:1] if not got.ok else len(got.data)) == (
+                want.ok, want.busy, want.flags, want.data[:1] if not want.ok else len(want.data)
+            ), (request, got)
 
 
 def test_stall_stops_the_axis_early(truth, motion):
