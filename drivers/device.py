@@ -177,7 +177,7 @@ class Device:
             except (DriverTimeoutError, ProtocolError) as exc:
                 last = exc
                 continue
-            if check_flags and self.raise_flags.intersection(reply.flags):
+            if check_flags and self.raise_flags and self.raise_flags.intersection(reply.flags):
                 raise fault_error(reply.flags, f"{' '.join((command, *tokens))!r}")
             if reply.ok:
                 return reply

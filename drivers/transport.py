@@ -162,7 +162,13 @@ class Transport:
         """Write straight to the descriptor (pyserial adds a select per write)."""
         fd = self._fd
         assert fd is not None
-        view = memoryview(data)
+        try:
+            sent = os.write(fd, data)
+        except BlockingIOError:
+            sent = 0
+        if sent == len(data):  # the usual case: all of it at once
+            return
+        view = memoryview(data)[sent:]
         deadline = time.monotonic() + WRITE_TIMEOUT_S
         while view:
             try:

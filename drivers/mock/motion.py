@@ -91,8 +91,12 @@ class MotionFirmware(Firmware):
         return self._memo("busy", lambda: simapi.busy(self.instrument))
 
     def flags(self, axis: int) -> tuple[str, ...]:
-        current = self.latched | self._memo("faults", lambda: simapi.fault_flags(self.instrument))
-        homed = self._memo("homed", lambda: self.instrument.homed)
+        # ``latched`` only changes together with the version (reset, warnings clear)
+        return self._memo(f"flags{axis}", lambda: self._flags(axis))
+
+    def _flags(self, axis: int) -> tuple[str, ...]:
+        current = self.latched | simapi.fault_flags(self.instrument)
+        homed = self.instrument.homed
         if not all(homed[a] for a in self._axes_of(axis)):
             current.add("WH")
         return tuple(sorted(current))
