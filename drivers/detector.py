@@ -13,7 +13,7 @@ from typing import Callable, NamedTuple, TypeVar
 
 from drivers.device import Device
 from drivers.errors import BusyError, DeviceResetError, DriverError, DriverTimeoutError, ProtocolError, SaturationError
-from drivers.protocol import Reply, format_float, parse_fields, parse_float, parse_int
+from drivers.protocol import Reply, format_float, parse_fields, parse_float, parse_floats, parse_int
 from drivers.transport import Transport
 
 T = TypeVar("T")
@@ -55,7 +55,7 @@ class Reading(NamedTuple):
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
-    return tuple([parse_float(tok, what) for tok in text.split(",")]) if text else ()
+    return parse_floats(text, what) if text else ()
 
 
 def parse_reading(data: tuple[str, ...]) -> Reading:

@@ -14,6 +14,7 @@ Every decoder maps *any* byte string to a frame or raises :class:`ProtocolError`
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 from drivers.errors import ChecksumError, ProtocolError
@@ -332,6 +333,19 @@ def parse_float(token: str, what: str = "value") -> float:
     if value - value != 0.0 or "_" in token or not token.isascii() or token.strip() != token:
         raise ProtocolError(f"{what} {token!r} is not a finite decimal number")
     return value
+
+
+def parse_floats(text: str, what: str = "value") -> tuple[float, ...]:
+    """Parse a comma-separated list of finite decimal floats (one check for the whole list)."""
+    if not text.isascii() or "_" in text or " " in text or not text.isprintable():
+        raise ProtocolError(f"{what} {text!r} is not a list of decimal numbers")
+    try:
+        values = tuple(map(float, text.split(",")))
+    except ValueError:
+        raise ProtocolError(f"{what} {text!r} is not a list of decimal numbers") from None
+    if not all(map(math.isfinite, values)):
+        raise ProtocolError(f"{what} {text!r} holds a non-finite number")
+    return values
 
 
 def format_float(value: float) -> str:

@@ -23,6 +23,7 @@ from drivers.protocol import (
     lrc,
     parse_fields,
     parse_float,
+    parse_floats,
     parse_int,
 )
 
@@ -202,3 +203,14 @@ def test_parse_fields():
     for bad in (["N"], ["=3"], ["N=1", "N=2"]):
         with pytest.raises(ProtocolError):
             parse_fields(bad)
+
+
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=5))
+def test_float_lists_round_trip(values):
+    assert parse_floats(",".join(format_float(v) for v in values)) == tuple(values)
+
+
+@pytest.mark.parametrize("bad", ["", "1,,2", "1,nan", "inf", "1_0", "1, 2", "0x1", "1;2", "1,\x002"])
+def test_parse_floats_rejects(bad):
+    with pytest.raises(ProtocolError):
+        parse_floats(bad)
