@@ -19,8 +19,10 @@ from typing import NamedTuple, Sequence
 
 from drivers.errors import ChecksumError, ProtocolError
 
-#: Longest accepted line in bytes, terminator included; devices reject longer ones.
-MAX_LINE = 256
+#: Longest accepted line in bytes, terminator included; devices reject longer ones.  Sized
+#: for a full-precision reading of a 31-band spectral detector (about 1.5 kB); a bound, so a
+#: runaway sender cannot make either side buffer without limit.
+MAX_LINE = 4096
 
 REQUEST_START = "/"
 REPLY_START = "@"

@@ -128,7 +128,7 @@ def test_checksum_mismatch_is_a_checksum_error():
         Request(1, 0, 1, "bad token"),
         Request(1, 0, 1, "get", ("x:AB",)),
         Request(1, 0, 1, "", ("pos",)),
-        Request(1, 0, 1, "get", ("a" * 300,)),
+        Request(1, 0, 1, "get", ("a" * (MAX_LINE + 1),)),
     ],
 )
 def test_bad_requests_are_refused_by_the_encoder(req):
