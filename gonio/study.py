@@ -1,0 +1,193 @@
+"""``gonio study``: error against cost for every way of acquiring, storing and querying a BRDF.
+
+For one sample, :func:`run_study` sweeps acquisition resolution x plan kind x integration
+time (each one simulated acquisition, :func:`gonio.study_acquire.acquire`), then for each
+table every codec x interpolation method (:func:`tables.codecs.encode`), plus the
+uncompressed table itself (codec ``none``).  Each point records
+
+* ``instrument_s`` / ``instrument_h``: simulated instrument time (calibration, scheduled
+  tour, integration and readout of every reading) and ``motion_s`` of the tour alone;
+* ``acquire_wall_s``: wall time of simulating and gridding that acquisition (shared by the
+  points of one acquisition), ``encode_wall_s``, and ``query_wall_s`` for ``queries_timed``
+  random queries with ``query_s_per_1e6`` its extrapolation to 10^6 queries (exact when
+  ``queries_timed`` is 10^6, as in the full preset);
+* ``bytes``: stored payload (``EncodedTable.nbytes``; raw float64 values for ``none``);
+* every metric of :func:`tables.metrics.compare` against the ground-truth sample (over the
+  whole θ < 80° caps), and ``scene_cos_rel_rmse``, the same error at the direction pairs
+  the ``scene`` plan's scene asks for (the error a scene-driven campaign is judged by).
+
+Artefacts (:mod:`gonio.study_plots`): ``study.csv``, ``study.md`` and the plots
+``error_vs_instrument_time.png`` and ``error_vs_bytes.png`` with their Pareto fronts.
+"""
+
+from __future__ import annotations
+
+import functools
+import pathlib
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from gonio.campaign_file import COMMON_PLAN
+from gonio.campaign_file import PLAN_KINDS as CAMPAIGN_PLANS
+from gonio.schema import check
+from gonio.study_acquire import Acquisition, acquire
+from gonio.study_spec import StudyError, check_study, sample_label, sample_spec
+
+#: Incidences (deg) of the adaptive in-plane lines.
+ADAPTIVE_THETA_I_DEG = [10.0, 30.0, 50.0, 70.0]
+#: The scene of ``scene`` plans: a sphere under one light seen by one camera (examples/scene.toml).
+SCENE = {"isotropic": True, "reciprocal": True, "camera": {"position": [0.0, 0.0, 5.0]},
+         "lights": [{"position": [3.0, 0.0, 4.0]}], "objects": [{"shape": "sphere", "samples": 400}]}
+
+
+@dataclass
+class StudyResult:
+    """The points of a study and where its artefacts went."""
+
+    spec: dict[str, Any]
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    files: dict[str, pathlib.Path] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def campaign_plan(kind: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The campaign ``[plan]`` and ``[output]`` of a study plan kind at resolution ``n``.
+
+    The table is always a half/difference table of n x n x 2n cells, aligned with the
+    readings for ``full``/``reduced``, kernel-gridded from the scattered readings otherwise.
+    """
+    raw: dict[str, Any] = {"kind": "half_diff", "n_theta_h": n, "n_theta_d": n, "n_phi_d": 2 * n}
+    if kind == "reduced":
+        raw["bilateral"] = True
+    elif kind == "adaptive":
+        raw = {"kind": "adaptive", "theta_i_deg": ADAPTIVE_THETA_I_DEG, "n_initial": 2 * n + 1, "max_rounds": 4}
+    elif kind == "scene":
+        raw = {"kind": "scene", "scene": {**SCENE, "tolerance_deg": 40.0 / n}}
+    plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
+    if problems:  # the dicts above are fixed; a problem here is a bug
+        raise StudyError("; ".join(problems))
+    param = "auto" if raw["kind"] == "half_diff" else "halfdiff3"
+    output = {"param": param, "shape": [n, n, 2 * n], "pose": "commanded", "table": f"{kind}-{n}"}
+    return plan, output
+
+
+def codec_label(codec: Mapping[str, Any]) -> str:
+    """``lowrank rank=2`` style name of a codec entry."""
+    params = " ".join(f"{k}={v}" for k, v in codec.items() if k != "codec")
+    return f"{codec['codec']} {params}".strip()
+
+
+def time_queries(brdf: Any, n: int, seed: int) -> float:
+    """Wall seconds of ``brdf.eval`` on ``n`` random direction pairs (θ < 80°)."""
+    from tables.metrics import sample_pairs
+
+    wi, wo = sample_pairs(n, seed + 1)
+    start = time.perf_counter()
+    brdf.eval(wi, wo)
+    return time.perf_counter() - start
+
+
+@functools.lru_cache(maxsize=1)
+def scene_pairs() -> tuple[np.ndarray, np.ndarray]:
+    """The (wi, wo) pairs the study's scene (:data:`SCENE`) asks for: (Q, 3) x 2."""
+    from gonio.poses import directions
+    from gonio.scene import parse_scene, queries
+
+    return directions(queries(parse_scene({**SCENE, "tolerance_deg": 5.0})))
+
+
+def measure_point(truth: Any, brdf: Any, spec: Mapping[str, Any]) -> dict[str, float]:
+    """Every metric of ``brdf`` against ``truth`` (also ``scene_cos_rel_rmse`` at the scene's
+    own direction pairs) and its query timing."""
+    from tables.metrics import compare, cosine_weighted_rel_rmse
+
+    metrics = compare(truth, brdf, n=spec["metric_pairs"], seed=spec["seed"], images=spec["images"])
+    wi, wo = scene_pairs()
+    metrics["scene_cos_rel_rmse"] = cosine_weighted_rel_rmse(truth.eval(wi, wo), brdf.eval(wi, wo), wi[:, 2])
+    q = time_queries(brdf, spec["queries"], spec["seed"])
+    return {**metrics, "queries_timed": spec["queries"], "query_wall_s": q,
+            "query_s_per_1e6": q * 1e6 / spec["queries"]}
+
+
+def _methods(codec: Mapping[str, Any], methods: list[str]) -> list[str]:
+    """Interpolation methods a codec is swept over: fits are analytic (one row, method "-")."""
+    return ["-"] if codec["codec"] == "fit" else methods
+
+
+def encoded_points(truth: Any, acq: Acquisition, spec: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The codec x method points of one acquisition (codec ``none``: the table itself)."""
+    from tables.codecs import encode
+
+    out = []
+    for codec in [{"codec": "none"}] + spec["codecs"]:
+        params = {k: v for k, v in codec.items() if k != "codec"}
+        for method in _methods(codec, spec["methods"]):
+            table = acq.table.with_method(spec["methods"][0] if method == "-" else method)
+            if codec["codec"] == "none":
+                brdf, nbytes, wall = table, int(np.asarray(table.values).nbytes), 0.0
+            else:
+                brdf = encode(table, codec["codec"], **params)
+                nbytes, wall = int(brdf.nbytes), brdf.encode_seconds
+            out.append({"codec": codec_label(codec), "method": method, "bytes": nbytes, "encode_wall_s": wall,
+                        **measure_point(truth, brdf, spec)})
+    return out
+
+
+def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> list[dict[str, Any]]:
+    """Every point of the sweep (see the module docstring), in sweep order."""
+    from tables.codecs.threads import single_threaded
+
+    rows = []
+    with single_threaded():
+        for n in spec["resolutions"]:
+            for kind in spec["plans"]:
+                plan, output = campaign_plan(kind, n)
+                for t_int in spec["integration_s"]:
+                    acq = acquire(truth, plan, output, t_int, spec["seed"])
+                    head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
+                            "readings": acq.readings, "valid_cells": int(np.count_nonzero(acq.table.mask)),
+                            "instrument_s": acq.instrument_s, "instrument_h": acq.instrument_s / 3600.0,
+                            "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
+                    rows += [{**head, **p} for p in encoded_points(truth, acq, spec)]
+                    if progress:
+                        progress(f"{kind} n={n} t={t_int:g} s: {acq.readings} readings, "
+                                 f"{acq.instrument_s / 3600:.2f} instrument h")
+    return rows
+
+
+def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
+    """Run the study ``spec`` (see :mod:`gonio.study_spec`) and write its artefacts.
+
+    Parameters
+    ----------
+    spec : dict
+        The study spec (validated by :func:`gonio.study_spec.check_study`).
+    progress : callable, optional
+        Called with one line of text per acquisition.
+
+    Raises
+    ------
+    StudyError
+        A bad spec (the message names the key).
+    """
+    from gonio.samples import sample_from_spec
+    from gonio.study_plots import write_artefacts
+    from sim.errors import SpecError
+
+    start = time.perf_counter()
+    full = check_study(spec)
+    full["label"] = sample_label(full["sample"])
+    try:
+        truth = sample_from_spec(sample_spec(full["sample"]), where="study.sample")
+    except SpecError as exc:
+        raise StudyError(str(exc)) from None
+    result = StudyResult(full, study_points(truth, full, progress))
+    result.wall_s = time.perf_counter() - start
+    result.files = write_artefacts(result.rows, pathlib.Path(full["out"]), full, result.wall_s)
+    return result
+
+
+__all__ = ["StudyResult", "run_study", "study_points", "campaign_plan", "codec_label", "time_queries"]

@@ -1,0 +1,139 @@
+"""A study's artefacts: CSV, Markdown table and Pareto plots (matplotlib, Agg backend).
+
+:func:`pareto_front` marks the points no other point beats on both cost and error (both
+minimized); the plots show every point, coloured by plan kind (against instrument time) or
+by codec (against bytes), with the front drawn as a step line.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: The error the plots and the Markdown table rank by.
+ERROR = "cos_rel_rmse"
+#: CSV columns first in this order (any others follow, sorted).
+COLUMNS = ("sample", "plan", "resolution", "integration_s", "readings", "valid_cells", "instrument_s",
+           "instrument_h", "motion_s", "acquire_wall_s", "codec", "method", "bytes", "encode_wall_s",
+           "queries_timed", "query_wall_s", "query_s_per_1e6", "cos_rel_rmse", "log_rmse", "max_rel_error",
+           "albedo_error", "image_rmse", "psnr_db", "scene_cos_rel_rmse", "pareto_time", "pareto_bytes")
+
+
+def pareto_front(cost: ArrayLike, error: ArrayLike) -> NDArray[np.bool_]:
+    """True where no other point has cost <= and error <= with one of them strictly less.
+
+    NaN points are never on the front; of exact duplicates, all are kept.
+    """
+    c, e = np.asarray(cost, dtype=np.float64), np.asarray(error, dtype=np.float64)
+    ok = np.isfinite(c) & np.isfinite(e)
+    front = np.zeros(c.shape, dtype=bool)
+    for k in np.flatnonzero(ok):
+        le = ok & (c <= c[k]) & (e <= e[k])
+        lt = (c < c[k]) | (e < e[k])
+        front[k] = not np.any(le & lt)
+    return front
+
+
+def mark_fronts(rows: list[dict[str, Any]]) -> None:
+    """Add ``pareto_time`` (error vs instrument time) and ``pareto_bytes`` to each row."""
+    err = [r[ERROR] for r in rows]
+    for key, cost in (("pareto_time", "instrument_s"), ("pareto_bytes", "bytes")):
+        for r, on in zip(rows, pareto_front([r[cost] for r in rows], err)):
+            r[key] = bool(on)
+
+
+def columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """CSV column order: :data:`COLUMNS` present, then the rest sorted."""
+    present = set().union(*(r.keys() for r in rows)) if rows else set()
+    return [c for c in COLUMNS if c in present] + sorted(present - set(COLUMNS))
+
+
+def write_csv(rows: Sequence[Mapping[str, Any]], path: pathlib.Path) -> None:
+    """One line per point (floats with full precision)."""
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns(rows))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else ""
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+MD_COLUMNS = ("plan", "resolution", "integration_s", "readings", "instrument_h", "codec", "method", "bytes",
+              "cos_rel_rmse", "log_rmse", "albedo_error", "query_s_per_1e6", "pareto_time", "pareto_bytes")
+
+
+def write_markdown(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, spec: Mapping[str, Any],
+                   wall_s: float) -> None:
+    """The points on either Pareto front as a Markdown table, with the study's settings."""
+    keep = sorted((r for r in rows if r["pareto_time"] or r["pareto_bytes"]), key=lambda r: r["instrument_s"])
+    lines = [f"# Study: {spec['label']} ({spec['preset']} preset)", "",
+             f"{len(rows)} points, {wall_s:.1f} s wall. Error = cosine-weighted relative RMSE over "
+             f"{spec['metric_pairs']} direction pairs (θ < 80°). Query time per 1e6 queries extrapolated from "
+             f"{spec['queries']} timed queries. All points: study.csv. Points on a Pareto front "
+             "(error vs instrument time, or error vs bytes):", "",
+             "| " + " | ".join(MD_COLUMNS) + " |", "|" + "---|" * len(MD_COLUMNS)]
+    lines += ["| " + " | ".join(_fmt(r.get(c, "")) for c in MD_COLUMNS) + " |" for r in keep]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _scatter(ax: Any, rows: Sequence[Mapping[str, Any]], x: str, group: str, front: str, xlabel: str) -> None:
+    groups = sorted({r[group] for r in rows})
+    cmap = __import__("matplotlib").colormaps["tab10"]
+    for k, g in enumerate(groups):
+        pts = [r for r in rows if r[group] == g]
+        ax.scatter([r[x] for r in pts], [r[ERROR] for r in pts], s=14, alpha=0.6, color=cmap(k % 10), label=g)
+    on = sorted((r for r in rows if r[front]), key=lambda r: (r[x], r[ERROR]))
+    ax.step([r[x] for r in on], [r[ERROR] for r in on], where="post", color="k", lw=1.2, label="Pareto front")
+    ax.scatter([r[x] for r in on], [r[ERROR] for r in on], s=40, facecolors="none", edgecolors="k")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("cosine-weighted relative RMSE")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def plot(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, x: str, group: str, front: str,
+         xlabel: str, title: str) -> None:
+    """One Pareto scatter plot as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=90)
+    _scatter(ax, [r for r in rows if np.isfinite(r[ERROR])], x, group, front, xlabel)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_artefacts(rows: list[dict[str, Any]], out: pathlib.Path, spec: Mapping[str, Any],
+                    wall_s: float) -> dict[str, pathlib.Path]:
+    """Mark the fronts and write ``study.csv``, ``study.md`` and the two PNGs into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    mark_fronts(rows)
+    files = {"csv": out / "study.csv", "markdown": out / "study.md",
+             "time_png": out / "error_vs_instrument_time.png", "bytes_png": out / "error_vs_bytes.png"}
+    write_csv(rows, files["csv"])
+    write_markdown(rows, files["markdown"], spec, wall_s)
+    label = spec["label"]
+    plot(rows, files["time_png"], "instrument_h", "plan", "pareto_time", "instrument time (h)",
+         f"{label}: error vs instrument time")
+    plot(rows, files["bytes_png"], "bytes", "codec", "pareto_bytes", "stored bytes", f"{label}: error vs bytes")
+    return files
+
+
+__all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR"]

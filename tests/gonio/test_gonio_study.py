@@ -1,0 +1,174 @@
+"""``gonio study``: the small preset's artefacts, the Pareto front, and consistent metrics."""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gonio.cli import main
+from gonio.study import campaign_plan, run_study
+from gonio.study_plots import pareto_front
+from gonio.study_spec import PRESETS, StudyError, check_study
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+RGL = ROOT.parent / "shared" / "data" / "measured" / "rgl"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+FILES = ("study.csv", "study.md", "error_vs_instrument_time.png", "error_vs_bytes.png")
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """The small preset on the GGX gold sample, run once through the command line."""
+    out = tmp_path_factory.mktemp("study")
+    start = time.perf_counter()
+    status = main(["study", "--sample", "gold-ggx", "--out", str(out), "--small", "--quiet"])
+    wall = time.perf_counter() - start
+    with open(out / "study.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return status, wall, out, rows
+
+
+def _f(row, key):
+    return float(row[key])
+
+
+def _select(rows, **fixed):
+    return [r for r in rows if all(r[k] == str(v) for k, v in fixed.items())]
+
+
+def test_small_study_runs_quickly_and_writes_every_artefact(small):
+    status, wall, out, rows = small
+    assert status == 0
+    assert wall < 120.0, f"small study took {wall:.0f} s (CI budget 2 min)"
+    for name in FILES:
+        assert (out / name).stat().st_size > 0, name
+    for name in FILES[2:]:
+        assert (out / name).read_bytes()[:8] == PNG_MAGIC
+    md = (out / "study.md").read_text()
+    assert md.startswith("# Study: gold-ggx") and "| plan |" in md and "yes" in md
+
+
+def test_csv_has_one_row_per_point_and_every_column(small):
+    _, _, _, rows = small
+    spec = check_study({"sample": "gold-ggx"})
+    acquisitions = len(spec["resolutions"]) * len(spec["plans"]) * len(spec["integration_s"])
+    per_acq = sum(1 if c["codec"] == "fit" else len(spec["methods"]) for c in spec["codecs"]) + len(spec["methods"])
+    assert len(rows) == acquisitions * per_acq
+    for col in ("instrument_s", "acquire_wall_s", "encode_wall_s", "query_wall_s", "queries_timed",
+                "query_s_per_1e6", "bytes", "cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error",
+                "scene_cos_rel_rmse", "pareto_time", "pareto_bytes"):
+        assert col in rows[0], col
+    assert all(int(r["queries_timed"]) == PRESETS["small"]["queries"] for r in rows)
+    assert any(r["pareto_time"] == "True" for r in rows) and any(r["pareto_bytes"] == "True" for r in rows)
+
+
+def test_lossless_error_equals_the_uncompressed_error(small):
+    rows = small[3]
+    for r in _select(rows, codec="lossless"):
+        base = _select(rows, plan=r["plan"], resolution=r["resolution"], integration_s=r["integration_s"],
+                       method=r["method"], codec="none")
+        assert len(base) == 1
+        for metric in ("cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error"):
+            assert _f(r, metric) == _f(base[0], metric)
+        assert int(r["bytes"]) < int(base[0]["bytes"])
+
+
+def test_more_readings_lower_error_and_noise_does_not_move_it(small):
+    rows = small[3]
+    for plan in ("full", "reduced"):
+        for t in PRESETS["small"]["integration_s"]:
+            coarse, fine = (_select(rows, plan=plan, resolution=n, integration_s=t, codec="none", method="linear")[0]
+                            for n in (4, 8))
+            assert int(fine["readings"]) > int(coarse["readings"])
+            assert _f(fine, "cos_rel_rmse") < _f(coarse, "cos_rel_rmse")
+        # lower noise (longer integration) never raises the error beyond the noise (~1e-4 relative)
+        short, long_ = (_select(rows, plan=plan, resolution=8, integration_s=t, codec="none", method="linear")[0]
+                        for t in PRESETS["small"]["integration_s"])
+        assert _f(long_, "cos_rel_rmse") <= _f(short, "cos_rel_rmse") + 1e-3
+
+
+def test_reduced_plan_halves_the_readings_at_the_same_error(small):
+    rows = small[3]
+    full, reduced = (_select(rows, plan=p, resolution=8, integration_s=0.01, codec="none", method="linear")[0]
+                     for p in ("full", "reduced"))
+    assert int(reduced["readings"]) * 2 == int(full["readings"])
+    assert _f(reduced, "instrument_s") < 0.6 * _f(full, "instrument_s")
+    assert math.isclose(_f(reduced, "cos_rel_rmse"), _f(full, "cos_rel_rmse"), rel_tol=0.02)
+
+
+def test_instrument_time_covers_motion_and_integration(small):
+    for r in small[3]:
+        t_int, n = _f(r, "integration_s"), int(r["readings"])
+        assert _f(r, "instrument_s") >= _f(r, "motion_s") + n * t_int
+        assert math.isclose(_f(r, "instrument_h") * 3600.0, _f(r, "instrument_s"))
+
+
+def test_pareto_front_on_hand_made_points():
+    cost = [1.0, 2.0, 3.0, 2.0, 4.0, 1.0, 5.0, np.nan, 3.0]
+    error = [0.9, 0.5, 0.5, 0.6, 0.1, 0.95, 0.1, 0.0, 0.2]
+    # (1, .9) front; (2, .5) front; (3, .5) dominated by (2, .5); (2, .6) dominated; (4, .1) front;
+    # (1, .95) dominated by (1, .9); (5, .1) dominated by (4, .1); NaN never; (3, .2) front
+    assert pareto_front(cost, error).tolist() == [True, True, False, False, True, False, False, False, True]
+    assert pareto_front([1.0, 1.0], [0.5, 0.5]).tolist() == [True, True]  # exact duplicates both kept
+    assert pareto_front([], []).tolist() == []
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 20), st.integers(0, 20)), min_size=1, max_size=30))
+def test_pareto_front_is_exactly_the_undominated_points(points):
+    c, e = (np.array(v, dtype=float) for v in zip(*points))
+    front = pareto_front(c, e)
+    for k in range(len(c)):
+        dominated = np.any((c <= c[k]) & (e <= e[k]) & ((c < c[k]) | (e < e[k])))
+        assert front[k] == (not dominated)
+    assert front.any()  # a finite set always has a front
+
+
+@pytest.mark.parametrize("spec, key", [
+    ({"sample": "gold-ggx", "resolutions": [4, 1]}, "study.resolutions[1]"),
+    ({"sample": "gold-ggx", "plans": ["full", "spiral"]}, "study.plans[1]"),
+    ({"sample": "gold-ggx", "integration_s": []}, "study.integration_s"),
+    ({"sample": "gold-ggx", "codecs": [{"codec": "zip"}]}, "study.codecs[0]"),
+    ({"sample": "gold-ggx", "methods": ["spline"]}, "study.methods[0]"),
+    ({"sample": "gold-ggx", "preset": "huge"}, "study.preset"),
+    ({"sample": "gold-ggx", "resolution": [4]}, "study.resolution"),
+    ({"sample": "no-such-material"}, "study.sample"),
+    ({}, "study.sample"),
+])
+def test_bad_spec_names_the_key(spec, key, tmp_path):
+    with pytest.raises(StudyError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        run_study({"out": str(tmp_path), **spec})
+
+
+def test_cli_help_and_exit_statuses(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "--help"])
+    assert exc.value.code == 0 and "usage: gonio study" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[study]\nsample = "gold-ggx"\nplans = ["full", "nope"]\n')
+    assert main(["study", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "study.plans[1]" in capsys.readouterr().err
+    assert main(["study", "--sample", "no-such-material", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_every_plan_kind_builds_a_campaign_plan():
+    for kind in PRESETS["small"]["plans"]:
+        plan, output = campaign_plan(kind, 4)
+        assert plan["kind"] in ("half_diff", "adaptive", "scene") and output["shape"] == [4, 4, 8]
+
+
+@pytest.mark.skipif(not (RGL / "colodur_napoli_4f_rgb.bsdf").is_file(), reason="RGL data not present")
+def test_measured_rgl_paint_is_a_first_class_sample(tmp_path):
+    result = run_study({"sample": "colodur_napoli_4f_rgb", "out": str(tmp_path), "resolutions": [4],
+                        "plans": ["reduced"], "integration_s": [0.01], "codecs": [{"codec": "lossless"}],
+                        "methods": ["linear"], "queries": 1000})
+    assert [r["codec"] for r in result.rows] == ["none", "lossless"]
+    assert result.rows[0]["cos_rel_rmse"] == result.rows[1]["cos_rel_rmse"] < 1.0
+    assert all(p.is_file() for p in result.files.values())
