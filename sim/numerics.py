@@ -68,6 +68,22 @@ def pow_cos(one_minus_c: float, exponent: float) -> float:
 
 
 @njit(inline="always", **JIT)
+def load_pair(wi: np.ndarray, wo: np.ndarray, r: int, out: np.ndarray) -> tuple:
+    """Row r of (wi, wo) as (up, ix, iy, iz, ox, oy, oz); zeroes ``out[r]`` when not ``up``.
+
+    ``up`` is False when either direction is at or below the horizon, where every BRDF of
+    this project is 0 (DESIGN conventions).
+    """
+    ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
+    ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
+    up = iz > 0.0 and oz > 0.0
+    if not up:
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
+    return up, ix, iy, iz, ox, oy, oz
+
+
+@njit(inline="always", **JIT)
 def half_and_cos(ix: float, iy: float, iz: float, ox: float, oy: float, oz: float) -> tuple[float, float, float, float]:
     """Unit half vector (hx, hy, hz) of wi, wo and cos θd = wi·h.
 

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim.brdf.base import BRDF, broadcast_channels, channel_array, common_channels, scalar_param
 from sim.errors import ParameterError
 from sim.fresnel import schlick_scalar
-from sim.numerics import JIT, half_and_cos, njit, pow_cos, prange
+from sim.numerics import JIT, half_and_cos, load_pair, njit, pow_cos, prange
 
 EXPONENT_MAX = 1e9
 
@@ -36,11 +36,8 @@ def _ashikhmin_rows(wi, wo, nu, nv, rd, rs, out):
     channels = out.shape[1]
     norm = math.sqrt((nu + 1.0) * (nv + 1.0)) / (8.0 * math.pi)
     for r in prange(wi.shape[0]):
-        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
-        ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
-        if iz <= 0.0 or oz <= 0.0:
-            for c in range(channels):
-                out[r, c] = 0.0
+        up, ix, iy, iz, ox, oy, oz = load_pair(wi, wo, r, out)
+        if not up:
             continue
         hx, hy, hz, k_dot_h = half_and_cos(ix, iy, iz, ox, oy, oz)
         s = hx * hx + hy * hy

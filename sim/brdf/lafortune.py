@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, broadcast_channels, channel_array, common_channels, scalar_param
 from sim.errors import ParameterError
-from sim.numerics import JIT, njit, pow_cos, prange
+from sim.numerics import JIT, load_pair, njit, pow_cos, prange
 
 EXPONENT_MAX = 1e9
 
@@ -36,13 +36,11 @@ def _lafortune_rows(wi, wo, rd_over_pi, cxy, cz, exponent, rho_s, out):
     channels = out.shape[1]
     lobes = cxy.shape[0]
     for r in prange(wi.shape[0]):
-        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
-        ox, oy, oz = wo[r, 0], wo[r, 1], wo[r, 2]
-        up = iz > 0.0 and oz > 0.0
-        for c in range(channels):
-            out[r, c] = rd_over_pi[c] if up else 0.0
+        up, ix, iy, iz, ox, oy, oz = load_pair(wi, wo, r, out)
         if not up:
             continue
+        for c in range(channels):
+            out[r, c] = rd_over_pi[c]
         p = ix * ox + iy * oy
         q = iz * oz
         dx, dy, dz = -ix - ox, -iy - oy, iz - oz
