@@ -136,4 +136,84 @@ def write_artefacts(rows: list[dict[str, Any]], out: pathlib.Path, spec: Mapping
     return files
 
 
-__all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR"]
+def read_csv(path: pathlib.Path) -> list[dict[str, Any]]:
+    """Rows of a ``study.csv`` with numbers as floats and the Pareto flags as bools."""
+    def value(v: str) -> Any:
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, newline="") as fh:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def cheapest(rows: Sequence[Mapping[str, Any]], target: float, cost: str = "instrument_s") -> Mapping[str, Any] | None:
+    """The point of least ``cost`` whose error is <= ``target`` (None if none reaches it)."""
+    ok = [r for r in rows if r[ERROR] <= target]
+    return min(ok, key=lambda r: (r[cost], r[ERROR])) if ok else None
+
+
+def plot_fronts(studies: Mapping[str, Sequence[Mapping[str, Any]]], path: pathlib.Path) -> None:
+    """The two Pareto fronts (error vs instrument hours, vs bytes) of several studies, side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=90)
+    for (label, rows), color in zip(studies.items(), ("tab:orange", "tab:blue", "tab:green", "tab:red")):
+        pts = [r for r in rows if np.isfinite(r[ERROR])]
+        tabulated = [r for r in pts if not str(r["codec"]).startswith("fit")]
+        for ax, x in ((axes[0], "instrument_h"), (axes[1], "bytes")):
+            ax.scatter([r[x] for r in pts], [r[ERROR] for r in pts], s=6, alpha=0.25, color=color)
+            for subset, style, what in ((pts, "-", "all codecs"), (tabulated, "--", "tables only, no fit")):
+                mask = pareto_front([r[x] for r in subset], [r[ERROR] for r in subset])
+                on = sorted((r for r, m in zip(subset, mask) if m), key=lambda r: (r[x], r[ERROR]))
+                ax.step([r[x] for r in on], [r[ERROR] for r in on], style, where="post", color=color, lw=1.4,
+                        marker="o", ms=3, label=f"{label}: front, {what}")
+    for ax, xlabel in zip(axes, ("instrument time (h)", "stored bytes")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("cosine-weighted relative RMSE")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m gonio.study_plots A/study.csv B/study.csv --out fronts.png``: compare studies."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m gonio.study_plots", description=main.__doc__)
+    p.add_argument("csv", nargs="+", type=pathlib.Path)
+    p.add_argument("--out", type=pathlib.Path, required=True)
+    args = p.parse_args(argv)
+    studies = {}
+    for path in args.csv:
+        rows = read_csv(path)
+        studies[str(rows[0]["sample"]) if rows else path.parent.name] = rows
+    plot_fronts(studies, args.out)
+    for label, rows in studies.items():
+        tabulated = [r for r in rows if not str(r["codec"]).startswith("fit")]
+        for target in (0.2, 0.1, 0.05, 0.02, 0.01):
+            for kind, pts in (("any codec", rows), ("tabulated", tabulated)):
+                r = cheapest(pts, target)
+                print(f"{label:22s} {kind:9s} error <= {target:4.0%}: " + ("not reached" if r is None else
+                      f"{r['instrument_h']:.3f} h ({int(r['readings'])} readings, {r['plan']} "
+                      f"n={int(r['resolution'])}, t={r['integration_s']:g} s, {r['codec']} {r['method']}, "
+                      f"{int(r['bytes'])} B, error {r[ERROR]:.4f})"))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR", "read_csv", "cheapest",
+           "plot_fronts"]

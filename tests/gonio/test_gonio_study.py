@@ -172,3 +172,17 @@ def test_measured_rgl_paint_is_a_first_class_sample(tmp_path):
     assert [r["codec"] for r in result.rows] == ["none", "lossless"]
     assert result.rows[0]["cos_rel_rmse"] == result.rows[1]["cos_rel_rmse"] < 1.0
     assert all(p.is_file() for p in result.files.values())
+
+
+def test_csv_round_trip_cheapest_point_and_front_comparison(small, tmp_path):
+    from gonio.study_plots import cheapest, main as plots_main, read_csv
+
+    rows = read_csv(small[2] / "study.csv")
+    assert len(rows) == len(small[3]) and isinstance(rows[0]["cos_rel_rmse"], float)
+    best = cheapest(rows, 0.2)
+    assert best is not None and best["cos_rel_rmse"] <= 0.2
+    assert all(r["instrument_s"] >= best["instrument_s"] for r in rows if r["cos_rel_rmse"] <= 0.2)
+    assert cheapest(rows, -1.0) is None
+    out = tmp_path / "fronts.png"
+    assert plots_main([str(small[2] / "study.csv"), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == PNG_MAGIC
