@@ -17,14 +17,18 @@ Eurographics Workshop on Rendering, 1998 (half/difference angles, Sec. 3).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.errors import DirectionError
+from sim.numerics import JIT, njit, prange, threads_for
 
 Array = NDArray[np.float64]
 
 NORMAL = np.array([0.0, 0.0, 1.0])
+TWO_PI = 2.0 * math.pi
 
 
 def _vec(w: ArrayLike, name: str) -> Array:
@@ -145,6 +149,36 @@ def _rotate_about_y(w: Array, angle: Array) -> Array:
     return np.stack(np.broadcast_arrays(c * x + s * z, y, -s * x + c * z), axis=-1)
 
 
+@njit(inline="always", **JIT)
+def _polar(x: float, y: float, z: float) -> tuple[float, float]:
+    """(θ, φ) of a vector, φ in [0, 2π) and 0 where undefined (signed zeros folded)."""
+    theta = math.atan2(math.sqrt(x * x + y * y), z)
+    phi = math.atan2(y + 0.0, x + 0.0) % TWO_PI
+    return theta, (0.0 if phi >= TWO_PI else phi)
+
+
+@njit(parallel=True, **JIT)
+def _half_diff_rows(wi, wo, out):
+    for r in prange(wi.shape[0]):
+        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
+        hx, hy, hz = ix + wo[r, 0], iy + wo[r, 1], iz + wo[r, 2]
+        norm = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if norm > 0.0:
+            hx, hy, hz = hx / norm, hy / norm, hz / norm
+        else:
+            hx, hy, hz = 0.0, 0.0, 1.0
+        theta_h, phi_h = _polar(hx, hy, hz)
+        rho = math.sqrt(hx * hx + hy * hy)  # = sin θh; cos θh = hz (h is a unit vector)
+        c, s = (hx / rho, hy / rho) if rho > 0.0 else (1.0, 0.0)  # cos φh, sin φh
+        x1, y1 = c * ix + s * iy, -s * ix + c * iy  # R_z(-φh) wi
+        dx, dz = hz * x1 - rho * iz, rho * x1 + hz * iz  # R_y(-θh)
+        theta_d, phi_d = _polar(dx, y1, dz)
+        out[r, 0] = theta_h
+        out[r, 1] = phi_h
+        out[r, 2] = theta_d
+        out[r, 3] = phi_d
+
+
 def to_half_diff(wi: ArrayLike, wo: ArrayLike) -> tuple[Array, Array, Array, Array]:
     """Rusinkiewicz (1998) half/difference angles of direction pairs.
 
@@ -162,15 +196,18 @@ def to_half_diff(wi: ArrayLike, wo: ArrayLike) -> tuple[Array, Array, Array, Arr
 
     Notes
     -----
-    The difference vector is ``d = R_y(-θh) R_z(-φh) wi`` (Rusinkiewicz 1998, Sec. 3).
+    The difference vector is ``d = R_y(-θh) R_z(-φh) wi`` (Rusinkiewicz 1998, Sec. 3).  One
+    numba kernel computes all four angles per pair (no temporaries); for wi = -wo the half
+    vector is taken as the normal.
     """
-    wi, wo = _vec(wi, "wi"), _vec(wo, "wo")
-    h = half_vector(wi, wo)
-    theta_h, phi_h = cartesian_to_spherical(h)
-    wi_b = np.broadcast_to(wi, h.shape)
-    d = _rotate_about_y(rotate_about_normal(wi_b, -phi_h), -theta_h)
-    theta_d, phi_d = cartesian_to_spherical(d)
-    return theta_h, phi_h, theta_d, phi_d
+    wi, wo = np.broadcast_arrays(_vec(wi, "wi"), _vec(wo, "wo"))
+    lead = wi.shape[:-1]
+    rows_i = np.ascontiguousarray(wi).reshape(-1, 3)
+    rows_o = np.ascontiguousarray(wo).reshape(-1, 3)
+    out = np.empty((rows_i.shape[0], 4))
+    with threads_for(out.shape[0]):
+        _half_diff_rows(rows_i, rows_o, out)
+    return tuple(out[:, k].reshape(lead) for k in range(4))
 
 
 def from_half_diff(
