@@ -7,8 +7,9 @@ against a :class:`sim.instrument.VirtualInstrument` with the embedded mock's con
 :class:`gonio.schedule.Scheduler` (deterministic: no time budget), and the instrument's
 clock gives the instrument time: motion + settling of the scheduled tour, integration and
 readout of every reading, and the Spectralon calibration the plan asks for first
-(:func:`sim.instrument.calibrate`), counted like the runner counts it (from the start of
-the first reading to the end of the last integration).  Readings are calibrated and
+(:func:`sim.instrument.calibrate`, the runner's two repeats per pose), from the homed
+instrument (the first move included, homing and lamp warm-up not) to the end of the last
+integration, as the runner ends it.  Readings are calibrated and
 gridded by :func:`gonio.campaign_plan.grid_readings`, as at the end of a campaign.
 
 Plans whose poses do not depend on the readings are measured in one

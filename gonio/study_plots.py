@@ -88,8 +88,10 @@ def write_markdown(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, spec: 
 
 
 def _scatter(ax: Any, rows: Sequence[Mapping[str, Any]], x: str, group: str, front: str, xlabel: str) -> None:
+    from matplotlib import colormaps
+
     groups = sorted({r[group] for r in rows})
-    cmap = __import__("matplotlib").colormaps["tab10"]
+    cmap = colormaps["tab10"]
     for k, g in enumerate(groups):
         pts = [r for r in rows if r[group] == g]
         ax.scatter([r[x] for r in pts], [r[ERROR] for r in pts], s=14, alpha=0.6, color=cmap(k % 10), label=g)
@@ -215,5 +217,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR", "read_csv", "cheapest",
-           "plot_fronts"]
+__all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR",
+           "read_csv", "cheapest", "plot_fronts"]
