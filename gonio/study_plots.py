@@ -165,7 +165,7 @@ def plot_fronts(studies: Mapping[str, Sequence[Mapping[str, Any]]], path: pathli
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=90)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=80)
     for (label, rows), color in zip(studies.items(), ("tab:orange", "tab:blue", "tab:green", "tab:red")):
         pts = [r for r in rows if np.isfinite(r[ERROR])]
         tabulated = [r for r in pts if not str(r["codec"]).startswith("fit")]
@@ -181,25 +181,30 @@ def plot_fronts(studies: Mapping[str, Sequence[Mapping[str, Any]]], path: pathli
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("cosine-weighted relative RMSE")
+        ax.set_ylim(top=3.0)  # failed fits (errors of 10-100) would flatten the fronts
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gonio.study_plots A/study.csv B/study.csv --out fronts.png``: compare studies."""
+    """``python -m gonio.study_plots A/study.csv B/study.csv --out fronts.png``: compare studies.
+
+    Plots the fronts of each sample and prints, per error target, the cheapest point in
+    instrument time (any codec, and tables only: no analytic fit).
+    """
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m gonio.study_plots", description=main.__doc__)
     p.add_argument("csv", nargs="+", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, required=True)
     args = p.parse_args(argv)
-    studies = {}
-    for path in args.csv:
+    studies: dict[str, list[dict[str, Any]]] = {}
+    for path in args.csv:  # CSVs of the same sample are merged (fronts are recomputed)
         rows = read_csv(path)
-        studies[str(rows[0]["sample"]) if rows else path.parent.name] = rows
+        studies.setdefault(str(rows[0]["sample"]) if rows else path.parent.name, []).extend(rows)
     plot_fronts(studies, args.out)
     for label, rows in studies.items():
         tabulated = [r for r in rows if not str(r["codec"]).startswith("fit")]
