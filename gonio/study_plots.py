@@ -100,6 +100,7 @@ def _scatter(ax: Any, rows: Sequence[Mapping[str, Any]], x: str, group: str, fro
     ax.scatter([r[x] for r in on], [r[ERROR] for r in on], s=40, facecolors="none", edgecolors="k")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_ylim(top=min(3.0, 1.5 * max(r[ERROR] for r in rows)))  # failed fits (errors 10-100) off the plot
     ax.set_xlabel(xlabel)
     ax.set_ylabel("cosine-weighted relative RMSE")
     ax.grid(True, which="both", alpha=0.3)
