@@ -45,7 +45,19 @@ SCENE = {"isotropic": True, "reciprocal": True, "camera": {"position": [0.0, 0.0
 
 @dataclass
 class StudyResult:
-    """The points of a study and where its artefacts went."""
+    """The points of a study and where its artefacts went.
+
+    Attributes
+    ----------
+    spec : dict
+        The validated spec (preset defaults filled in, plus ``label``, the sample's name).
+    rows : list of dict
+        One dict per point, the columns of ``study.csv`` (see the module docstring).
+    files : dict
+        Artefact name (``csv``, ``markdown``, ``time_png``, ``bytes_png``, ``spec``) -> path.
+    wall_s : float
+        Wall seconds of the whole study (artefacts excluded).
+    """
 
     spec: dict[str, Any]
     rows: list[dict[str, Any]] = field(default_factory=list)

@@ -8,6 +8,7 @@ by codec (against bytes), with the front drawn as a step line.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import pathlib
 from typing import Any, Mapping, Sequence
@@ -125,11 +126,14 @@ def plot(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, x: str, group: s
 
 def write_artefacts(rows: list[dict[str, Any]], out: pathlib.Path, spec: Mapping[str, Any],
                     wall_s: float) -> dict[str, pathlib.Path]:
-    """Mark the fronts and write ``study.csv``, ``study.md`` and the two PNGs into ``out``."""
+    """Mark the fronts and write ``study.csv``, ``study.md``, the two PNGs and ``study_spec.json``
+    (the spec as run, with its wall time) into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     mark_fronts(rows)
     files = {"csv": out / "study.csv", "markdown": out / "study.md",
-             "time_png": out / "error_vs_instrument_time.png", "bytes_png": out / "error_vs_bytes.png"}
+             "time_png": out / "error_vs_instrument_time.png", "bytes_png": out / "error_vs_bytes.png",
+             "spec": out / "study_spec.json"}
+    files["spec"].write_text(json.dumps({**spec, "wall_s": wall_s}, indent=2, default=str) + "\n")
     write_csv(rows, files["csv"])
     write_markdown(rows, files["markdown"], spec, wall_s)
     label = spec["label"]

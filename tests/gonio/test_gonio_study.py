@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import pathlib
 import time
@@ -20,7 +21,7 @@ from gonio.study_spec import PRESETS, StudyError, check_study
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RGL = ROOT.parent / "shared" / "data" / "measured" / "rgl"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-FILES = ("study.csv", "study.md", "error_vs_instrument_time.png", "error_vs_bytes.png")
+FILES = ("study.csv", "study.md", "error_vs_instrument_time.png", "error_vs_bytes.png", "study_spec.json")
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +50,10 @@ def test_small_study_runs_quickly_and_writes_every_artefact(small):
     assert wall < 120.0, f"small study took {wall:.0f} s (CI budget 2 min)"
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
-    for name in FILES[2:]:
+    for name in FILES[2:4]:
         assert (out / name).read_bytes()[:8] == PNG_MAGIC
+    ran = json.loads((out / "study_spec.json").read_text())
+    assert ran["preset"] == "small" and ran["queries"] == PRESETS["small"]["queries"]
     md = (out / "study.md").read_text()
     assert md.startswith("# Study: gold-ggx") and "| plan |" in md and "yes" in md
 
