@@ -1,0 +1,99 @@
+"""The summary a campaign prints, and the end-of-campaign steps that fill it in.
+
+:func:`fill_counts` reads the counts and the instrument time off the log rows;
+:func:`finish` grids the readings into the campaign's table (:mod:`gonio.campaign_plan`),
+writes it to the campaign file with an optional EXR preview, and records the table's error
+against the simulated sample.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gonio.campaign_file import Campaign
+from gonio.campaign_log import CampaignLog
+from gonio.campaign_plan import grid_readings, reading_error, table_error
+from gonio.errors import CampaignError
+from tables.store import FLAG_CALIBRATION, FLAG_RETRIED
+
+
+@dataclass
+class Summary:
+    """What a campaign did and what it cost."""
+
+    name: str
+    file: str
+    readings: int = 0
+    replayed: int = 0
+    blind: dict[str, int] = field(default_factory=dict)
+    instrument_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    bytes: int = 0
+    table: str = ""
+    valid_cells: int = 0
+    cells: int = 0
+    error: float | None = None
+    reading_error: float | None = None
+    recoveries: dict[str, int] = field(default_factory=dict)
+    paused: bool = False
+
+    def format(self) -> str:
+        """The summary as printed by ``gonio run``."""
+        blind = sum(self.blind.values())
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(self.blind.items())) or "none"
+        lines = [
+            f"campaign        {self.name or '(unnamed)'} -> {self.file}",
+            f"readings        {self.readings} ({self.replayed} replayed from the log)",
+            f"blind skipped   {blind} ({reasons})",
+            f"instrument time {self.instrument_time_s:.1f} s ({self.instrument_time_s / 3600:.2f} h)",
+            f"wall time       {self.wall_time_s:.1f} s",
+            f"file size       {self.bytes:,} bytes",
+        ]
+        if self.recoveries:
+            lines.append("recoveries      " + ", ".join(f"{k} {v}" for k, v in sorted(self.recoveries.items())))
+        if self.paused:
+            lines.append("PAUSED          resume with: gonio run CAMPAIGN.toml --resume")
+        else:
+            lines.append(f"table           /tables/{self.table}: {self.valid_cells} of {self.cells} cells valid")
+            if self.error is not None:
+                lines.append(f"error vs truth  table {100 * self.error:.3f} % at its valid nodes, readings "
+                             f"{100 * self.reading_error:.3f} % at their poses (cosine-weighted relative RMSE)")
+        return "\n".join(lines)
+
+
+
+def fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: float) -> None:
+    """Readings, replays, instrument time and retries of the log rows into ``summary``."""
+    meas = rows[(rows["flags"] & FLAG_CALIBRATION) == 0] if len(rows) else rows
+    summary.readings = int(len(meas))
+    summary.replayed = int(len(log.measures))
+    summary.instrument_time_s = float(rows["t_instrument"][-1]) + integration if len(rows) else 0.0
+    retried = int(np.count_nonzero(rows["flags"] & FLAG_RETRIED)) if len(rows) else 0
+    if retried:
+        summary.recoveries["retried readings"] = retried
+
+
+def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any, wavelengths: Any) -> None:
+    """Grid the readings into the campaign's table, write it (and the EXR preview), and
+    record cells and the error against the simulated sample in ``summary``."""
+    if log.store is None or not len(rows):
+        raise CampaignError("the campaign took no readings; nothing to grid")
+    spec = campaign.spec
+    table = grid_readings(rows, spec["plan"], spec["output"], ref, wavelengths)
+    table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})
+    log.store.write_table(table, spec["output"]["table"])
+    summary.table, summary.cells = table.name, int(np.size(table.mask))
+    summary.valid_cells = int(np.count_nonzero(table.mask))
+    if campaign.sample is not None:
+        summary.error = table_error(table, campaign.sample)
+        summary.reading_error = reading_error(rows, campaign.sample, ref)
+    exr = spec["output"]["exr"]
+    if exr:
+        from tables.exr import export_preview
+
+        path = exr if os.path.isabs(exr) else os.path.join(campaign.base_dir, exr)
+        export_preview(path, table)
