@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, channel_array

@@ -13,10 +13,8 @@ from scipy import integrate
 from sim.brdf import BRDF, AshikhminShirley, Distribution, Lafortune, Lambertian, Microfacet, Mirror, Mix, Phong, SmoothGlass
 from sim.errors import DirectionError, ParameterError
 from sim.fresnel import Fresnel
-from sim.properties import (
-    G_WEIGHTS, GK_NODES, GK_WEIGHTS, EnergyCheck, albedo, energy_check, incidence_grid, positivity,
-    reciprocity_error,
-)
+from sim.albedo import G_WEIGHTS, GK_NODES, GK_WEIGHTS
+from sim.properties import EnergyCheck, albedo, energy_check, incidence_grid, positivity, reciprocity_error
 
 
 def direction(theta_deg: float, phi_deg: float = 0.0) -> np.ndarray:
