@@ -170,6 +170,14 @@ class Session:
             self.flush()
         return None  # Move is done with its Measure (skipped when replayed)
 
+    def _channels(self) -> int:
+        """Channels of a log row: the log's own, else the sample's, else the reference's."""
+        if self.log.store is not None:
+            return int(self.log.store.channels)
+        if self.campaign.sample is not None:
+            return int(self.campaign.sample.channels)
+        return int(np.size(self.reference))
+
     def flush(self) -> None:
         """Append the readings not yet logged (one log batch) and flush them to disk."""
         ms, ts = self.pending
@@ -190,7 +198,7 @@ class Session:
             m = self.gonio.measure_at(msg.pose)
         except UnreachablePoseError:
             self.blind["refused"] = self.blind.get("refused", 0) + 1
-            nan = np.full(np.shape(self.reference) or (1,), np.nan)
+            nan = np.full(self._channels(), np.nan)
             m = Measurement(msg.pose, (np.nan,) * 4, nan, nan, REFUSED_RANGE, ("BLIND",), self.t_last, False)
         t = self.t_instrument(m) if np.isfinite(m.value).all() else self.t_last
         self.pending[0].append(m)

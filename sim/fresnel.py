@@ -239,10 +239,13 @@ def metal_index(name: str, wavelengths_nm: ArrayLike = RGB_WAVELENGTHS_NM) -> tu
         Unknown metal, or a wavelength outside the tabulated range of that metal.
     """
     table = _metal_table()
-    if name not in table:
+    if not isinstance(name, str) or name not in table:
         raise ParameterError(f"unknown metal {name!r}; known: {', '.join(metal_names())}")
     wl, n, k = table[name]
-    lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=np.float64))
+    try:
+        lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ParameterError(f"wavelengths_nm must be a number or a list of numbers (nm); got {wavelengths_nm!r}") from None
     if np.any(~np.isfinite(lam)) or lam.min() < wl[0] or lam.max() > wl[-1]:
         raise ParameterError(
             f"wavelengths for metal {name!r} must lie in [{wl[0]:.1f}, {wl[-1]:.1f}] nm; got {lam.tolist()}"

@@ -142,11 +142,22 @@ def _check_lock(path: str) -> None:
 
 
 def _acquire_lock(path: str) -> str:
-    _check_lock(path)
+    """Take ``<path>.lock`` atomically (O_EXCL); a stale lock (dead writer) is replaced."""
     lock = f"{path}.lock"
-    with open(lock, "w") as fh:
-        fh.write(str(os.getpid()))
-    return lock
+    for _ in range(3):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            _check_lock(path)  # raises while another live process holds it
+            try:
+                os.remove(lock)  # stale, or our own: take it over
+            except FileNotFoundError:
+                pass
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(str(os.getpid()))
+        return lock
+    raise StoreError(path, "<lock>", f"could not take the writer lock {lock}")
 
 
 def _alive(pid: int) -> bool:
@@ -210,6 +221,7 @@ class CampaignStore:
         path = os.fspath(path)
         if not os.path.exists(path):
             raise StoreError(path, "/", "no such file")
+        _check_lock(path)  # before any recovery copy: never replace a file a live writer holds
         try:
             with h5py.File(path, "r", libver="latest") as f:
                 channels = _check_campaign(path, f)
@@ -255,6 +267,11 @@ class CampaignStore:
         rows = np.asarray(batch)
         if rows.dtype.names is None or set(rows.dtype.names) != set(self.dtype.names) or rows.ndim != 1:
             raise StoreError(self.path, LOG, f"batch must be a 1-D array of reading_dtype({self.channels})")
+        shapes = {name: (rows.dtype[name].shape, self.dtype[name].shape) for name in self.dtype.names}
+        bad = {name: got for name, (got, want) in shapes.items() if got != want}
+        if bad:  # astype would silently broadcast or truncate channels
+            raise StoreError(self.path, LOG, f"batch field shapes {bad} do not match the log's "
+                             f"{ {name: shapes[name][1] for name in bad} } ({self.channels} channels)")
         rows = rows.astype(self.dtype)
         if not rows.size:
             return len(self)

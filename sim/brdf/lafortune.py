@@ -18,6 +18,7 @@ lobes (a ≈ -1, b ≈ 1) with exponents up to 1e9.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from functools import lru_cache
 from importlib import resources
 
@@ -79,6 +80,8 @@ class Lafortune(BRDF):
             raise ParameterError(f"lobes must be a list of lobe tables; got {type(lobes).__name__}")
         rho_s, cxy, cz, ns = [], [], [], []
         for j, lobe in enumerate(lobes):
+            if not isinstance(lobe, Mapping):
+                raise ParameterError(f"lobes[{j}] must be a table {{cxy, cz, n, rho_s}}; got {lobe!r}")
             cxy_j = scalar_param(f"lobes[{j}].cxy", lobe.get("cxy"), -1e6, 1e6)
             cz_j = scalar_param(f"lobes[{j}].cz", lobe.get("cz"), -1e6, 1e6)
             m = max(abs(cxy_j), abs(cz_j))

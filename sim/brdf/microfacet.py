@@ -159,9 +159,9 @@ class Distribution:
     masking: str = "smith-correlated"
 
     def __post_init__(self) -> None:
-        if self.name not in DISTRIBUTION_CODES:
+        if not isinstance(self.name, str) or self.name not in DISTRIBUTION_CODES:
             raise ParameterError(f"distribution must be one of {sorted(DISTRIBUTION_CODES)}; got {self.name!r}")
-        if self.masking not in MASKING_CODES:
+        if not isinstance(self.masking, str) or self.masking not in MASKING_CODES:
             raise ParameterError(f"masking must be one of {sorted(MASKING_CODES)}; got {self.masking!r}")
         if self.name == "blinn":
             scalar_param("exponent", self.px, 0.0, EXPONENT_MAX)

@@ -66,6 +66,8 @@ class Mix(BRDF):
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         # Evaluate in chunks so the scratch stays bounded whatever the number of rows.
         rows = wi.shape[0]
+        if rows == 0:
+            return
         step = min(rows, CHUNK_ROWS)
         scratch = {c: np.empty((step, c)) for c in {b.channels for b in self.components}}
         for start in range(0, rows, step):

@@ -183,6 +183,8 @@ def from_spec(spec: Mapping[str, Any], path: str = "sample") -> BRDF:
     """
     table = _Table(spec, path)
     model = table.get("model")
+    if not isinstance(model, str):
+        raise SpecError(f"{path}.model", f"must be a string, one of {', '.join(model_names())}; got {model!r}")
     if model in _NOT_YET:
         raise SpecError(f"{path}.model", f"model {model!r} is not available in this version; use one of {', '.join(model_names())}")
     if model not in _BUILDERS:

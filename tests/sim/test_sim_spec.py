@@ -3,6 +3,8 @@ specs raise SpecError naming the dotted key path and the allowed values or range
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,24 @@ def test_bad_specs_name_the_key_and_range(spec, path, message):
     assert info.value.path == path
     assert str(info.value).startswith(path + ":")
     assert isinstance(info.value, SimError) and isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize("spec, key", [
+    ({"model": ["x"]}, "sample.model"),
+    ({"model": "microfacet", "distribution": ["ggx"], "alpha": 0.1}, "distribution"),
+    ({"model": "microfacet", "distribution": "ggx", "alpha": 0.1, "masking": ["v"]}, "masking"),
+    ({"model": "microfacet", "distribution": "ggx", "alpha": 0.1, "fresnel": {"conductor": {"material": ["Au"]}}}, "material"),
+    ({"model": "microfacet", "distribution": "ggx", "alpha": 0.1,
+      "fresnel": {"conductor": {"material": "Au", "wavelengths_nm": "abc"}}}, "wavelengths_nm"),
+    ({"model": "lafortune", "rho_d": 0.1, "lobes": [1]}, "lobes[0]"),
+])
+def test_malformed_values_raise_spec_errors_naming_the_key(spec, key):
+    from sim.errors import SpecError
+
+    with pytest.raises(SpecError, match=re.escape(key)):
+        from_spec(spec)
+
+
+def test_mix_of_empty_direction_arrays_is_empty():
+    mix = from_spec({"model": "mix", "components": [{"weight": 0.5, "brdf": {"model": "lambertian", "albedo": 0.5}}]})
+    assert mix.eval(np.zeros((0, 3)), np.zeros((0, 3))).shape == (0, 1)

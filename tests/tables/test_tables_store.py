@@ -269,3 +269,36 @@ def test_any_batch_sequence_round_trips(tmp_path_factory, sizes, channels):
     assert rows.shape[0] == total and verified_prefix(rows) == total
     np.testing.assert_array_equal(rows["batch"], np.repeat(np.arange(len(sizes)), sizes))
     np.testing.assert_array_equal(rows["value"][:, 0], np.repeat(np.arange(len(sizes), dtype=float), sizes))
+
+
+def test_open_while_another_process_writes_leaves_the_file_and_its_writer_alone(tmp_path):
+    """A refused resume must not recover-copy a file a live writer holds (its rows would be lost)."""
+    path = tmp_path / "live.h5"
+    proc = _spawn(tmp_path, path, 4, 6, 0.3)
+    try:
+        assert proc.stdout.readline().startswith("FLUSHED")  # the writer holds the file now
+        inode = os.stat(path).st_ino
+        with pytest.raises(StoreError, match="live writer"):
+            CampaignStore.open(path)
+        assert os.stat(path).st_ino == inode  # not replaced
+        assert proc.wait(timeout=60) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with CampaignReader(path) as reader:
+        rows = reader.readings()
+    assert rows.shape[0] == 24  # every batch the writer flushed after the refused open is there
+    _expected_ok(rows)
+
+
+def test_append_refuses_a_batch_with_another_channel_count(tmp_path):
+    store = CampaignStore.create(tmp_path / "c3.h5", 3)
+    try:
+        store.append(new_batch(2, 3, value=np.ones((2, 3))))
+        for channels in (1, 5):
+            with pytest.raises(StoreError, match="channels"):
+                store.append(new_batch(2, channels, value=np.full((2, channels), 7.0)))
+        assert len(store) == 2
+        np.testing.assert_array_equal(store.readings()["value"], np.ones((2, 3)))
+    finally:
+        store.close()
