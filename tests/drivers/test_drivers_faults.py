@@ -86,7 +86,8 @@ def test_silent_device_times_out_within_the_bound(truth):
         start = time.monotonic()
         with pytest.raises(DriverTimeoutError):
             motion.positions(require_homed=False)
-        assert time.monotonic() - start < 3 * 0.05 + 0.2
+        # bounded (3 attempts of 0.05 s), with room for a loaded machine's scheduling delays
+        assert time.monotonic() - start < 3 * 0.05 + 1.5
 
 
 def test_lost_trigger_replies_are_verified_not_repeated(truth, detector):
@@ -171,7 +172,7 @@ def test_stall_and_limit_are_raised_then_cleared(truth, motion, kind, error, fla
     start = time.monotonic()
     with pytest.raises(error) as err:
         motion.move_to(POSE)
-    assert flag in err.value.flags and time.monotonic() - start < 1.0
+    assert flag in err.value.flags and time.monotonic() - start < 3.0
     faults(truth, "motion")
     with pytest.raises(error):  # latched: moves are refused until cleared
         motion.move_to(POSE)

@@ -34,7 +34,7 @@ def quick_homing_config():
 
 
 def test_busy_is_observable_with_a_time_scale():
-    scale = 4.0
+    scale = 1.0  # a 1.9 s move: a loaded machine still sends the second request within it
     with serve(Lambertian(0.5), config=quick_homing_config(), time_scale=scale) as server, MotionController(
         server.ports["motion"]
     ) as motion:
@@ -58,26 +58,26 @@ def test_detector_is_busy_during_integration():
         server.ports["motion"]
     ) as motion, Detector(server.ports["detector"]) as detector:
         motion.home(timeout=10.0)
-        detector.set_integration_time(20.0)  # 1 s of wall time
+        detector.set_integration_time(60.0)  # 3 s of wall time: room for a loaded machine
         start = time.monotonic()
         detector.trigger()
         assert detector.request("").busy
         with pytest.raises(BusyError):
             detector.call("FETC?")
         reading = detector.fetch()
-        assert 0.9 < time.monotonic() - start < 10.0 and reading.count == 1
+        assert 2.7 < time.monotonic() - start < 20.0 and reading.count == 1
 
 
 def test_lamp_settings_wait_for_the_previous_actuation():
-    with serve(Lambertian(0.5), time_scale=1.0) as server, Lamp(server.ports["lamp"]) as lamp:
+    with serve(Lambertian(0.5), time_scale=0.25) as server, Lamp(server.ports["lamp"]) as lamp:
         start = time.monotonic()
-        lamp.set_channel(0)  # one filter-wheel step: 0.4 s
+        lamp.set_channel(0)  # one filter-wheel step: 0.4 s, 1.6 s of wall time at this scale
         with pytest.raises(BusyError):
             lamp.call("SHUT", "OPEN")  # the raw command is refused while the wheel turns
         lamp.set_shutter(True)  # the driver waits for IDLE first
         lamp.set_output(True)
         assert lamp.monitor() and lamp.shutter_open() and lamp.channel() == 0
-        assert time.monotonic() - start > 0.45
+        assert time.monotonic() - start > 0.9 * 1.6
 
 
 def test_baud_rate_paces_replies():

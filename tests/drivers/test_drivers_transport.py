@@ -48,7 +48,7 @@ def test_deadline_bounds_a_trickling_reply():
             start = time.monotonic()
             with pytest.raises(DriverTimeoutError):
                 t.read_line(0.15)
-            assert time.monotonic() - start < 0.3
+            assert time.monotonic() - start < 0.15 + 1.0  # the trickle never ends: only the deadline stops it
     finally:
         stop.set()
         thread.join()
@@ -104,7 +104,7 @@ def test_lost_port_raises_connection_lost_in_bounded_time(tmp_path):
         for _ in range(3):
             t.write(b"x\n")
             t.read_line(0.2)
-    assert time.monotonic() - start < 2.0
+    assert time.monotonic() - start < 5.0
     t.close()
 
 

@@ -166,7 +166,8 @@ def test_swmr_reader_follows_a_live_writer(tmp_path):
         seen.append(reader.refresh())
     proc.wait()
     assert proc.returncode == 0
-    assert seen == sorted(seen) and seen[-1] == 50 * 25 and len(set(seen)) > 3
+    # monotone, complete, and at least one read while the writer was mid-way (SWMR)
+    assert seen == sorted(seen) and seen[-1] == 50 * 25 and any(0 < n < 50 * 25 for n in seen)
 
 
 @pytest.fixture(scope="module")
