@@ -245,9 +245,13 @@ class CampaignStore:
             if bool(self._file.swmr_mode) == swmr:
                 return
             self._file.close()
-        self._file = h5py.File(self.path, "a", libver="latest")
-        if swmr:
-            self._file.swmr_mode = True
+        try:
+            self._file = h5py.File(self.path, "a", libver="latest")
+            if swmr:
+                self._file.swmr_mode = True
+        except (OSError, RuntimeError) as exc:  # e.g. a second writer of the file in this process
+            self._file = None
+            raise StoreError(self.path, "/", f"cannot open for writing: {exc}") from None
 
     # -------------------------------------------------------------- log
     def __len__(self) -> int:

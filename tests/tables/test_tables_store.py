@@ -303,3 +303,18 @@ def test_append_refuses_a_batch_with_another_channel_count(tmp_path):
         np.testing.assert_array_equal(store.readings()["value"], np.ones((2, 3)))
     finally:
         store.close()
+
+
+def test_second_writer_in_the_same_process_gets_a_store_error_and_changes_nothing(tmp_path):
+    path = tmp_path / "same.h5"
+    first = CampaignStore.create(path, 1)
+    try:
+        first.append(new_batch(2, 1, value=[[1.0], [2.0]]))
+        inode = os.stat(path).st_ino
+        with pytest.raises(StoreError, match="cannot open for writing"):
+            CampaignStore.open(path)
+        assert os.stat(path).st_ino == inode
+        first.append(new_batch(1, 1, value=[[3.0]]))
+        np.testing.assert_array_equal(first.readings()["value"][:, 0], [1.0, 2.0, 3.0])
+    finally:
+        first.close()
