@@ -23,7 +23,10 @@ from numpy.typing import NDArray
 from gonio.campaign_plan import calibration_groups
 from gonio.errors import CampaignError
 from gonio.instrument import Measurement
-from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_DARK, FLAG_RETRIED, FLAG_SATURATED, CampaignStore, new_batch
+from tables.errors import StoreError
+from tables.store import (
+    FLAG_BLIND, FLAG_CALIBRATION, FLAG_DARK, FLAG_RETRIED, FLAG_SATURATED, CampaignReader, CampaignStore, new_batch,
+)
 
 #: Reading flags -> log flag bits.
 FLAG_BITS = {"OVER": FLAG_SATURATED, "BLIND": FLAG_BLIND, "DARK": FLAG_DARK}
@@ -62,10 +65,13 @@ class CampaignLog:
         if self.path.exists():
             if not resume:
                 raise CampaignError(f"{self.path} exists; resume it with --resume or choose another output file")
+            self._refuse_other_spec()  # read-only first: a refused resume leaves the file as it was
             self.store = CampaignStore.open(self.path)
-            if self.store.spec != self.spec:
+            try:
+                self._check_spec(self.store.spec)
+            except CampaignError:
                 self.store.close()
-                raise CampaignError(f"{self.path} was started by a different campaign spec; refusing to resume")
+                raise
             rows = self.store.readings()
         self.replayed = rows
         cal = (rows["flags"] & FLAG_CALIBRATION) != 0 if len(rows) else np.zeros(0, bool)
@@ -76,6 +82,19 @@ class CampaignLog:
             self._by_pose.setdefault(pose_key(self.measures[k]["commanded"]), []).append(k)
         #: Instrument time already spent by earlier sessions (s).
         self.t_base = float(rows["t_instrument"][-1]) if len(rows) else 0.0
+
+    def _refuse_other_spec(self) -> None:
+        """Raise CampaignError if the file was started by another spec (when it can be read as is)."""
+        try:
+            with CampaignReader(self.path) as reader:
+                stored = reader.spec
+        except StoreError:
+            return  # left open by a killed writer: CampaignStore.open recovers it, then we compare
+        self._check_spec(stored)
+
+    def _check_spec(self, stored: Mapping[str, Any]) -> None:
+        if stored != self.spec:
+            raise CampaignError(f"{self.path} was started by a different campaign spec; refusing to resume")
 
     # -- replay ----------------------------------------------------------------------------
     def logged_measure(self, pose: Any) -> NDArray | None:

@@ -300,7 +300,7 @@ class CampaignStore:
     @property
     def spec(self) -> dict:
         """The campaign spec stored at creation."""
-        return json.loads(self._handle()["campaign"].attrs["spec_json"])
+        return _stored_spec(self._handle())
 
     # -------------------------------------------------------------- tables
     def write_table(self, table, name: str | None = None, filter: str = "gzip4") -> str:
@@ -341,6 +341,11 @@ def _check_campaign(path: str, f: h5py.File) -> int:
     return channels
 
 
+def _stored_spec(f: h5py.File) -> dict:
+    """The campaign spec a campaign file stores in ``/campaign`` (JSON attribute)."""
+    return json.loads(f["campaign"].attrs["spec_json"])
+
+
 class CampaignReader:
     """Read-only follower of a campaign file, safe while a writer is appending (SWMR)."""
 
@@ -357,6 +362,11 @@ class CampaignReader:
         ds = self._file[LOG]
         ds.refresh()
         return int(ds.shape[0])
+
+    @property
+    def spec(self) -> dict:
+        """The campaign spec stored at creation."""
+        return _stored_spec(self._file)
 
     def readings(self) -> NDArray:
         """The verified prefix of the log as seen now."""

@@ -193,7 +193,9 @@ def test_resume_refuses_a_changed_campaign(tmp_path, capsys):
     toml = _write(tmp_path, "changed")
     campaign = load_campaign(toml)
     run_campaign(campaign, progress=False)
+    before = campaign.output.read_bytes()
     text = open(toml).read().replace("n_theta_h = 6", "n_theta_h = 4")
     open(toml, "w").write(text)
     assert main(["run", toml, "--resume", "--no-progress"]) == 1
     assert "different campaign spec" in capsys.readouterr().err
+    assert campaign.output.read_bytes() == before  # the refused resume left the file untouched
