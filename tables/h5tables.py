@@ -26,7 +26,7 @@ import numpy as np
 
 from tables.errors import GridError, StoreError
 from tables.lazy import LazyGrid
-from tables.param import from_description
+from tables.param import Parameterization, from_description
 from tables.table import Table
 
 FORMAT_NAME = "gonio-campaign"
@@ -73,6 +73,31 @@ def chunk_shape(shape: tuple[int, ...], itemsize: int = 8) -> tuple[int, ...]:
     return (1, min(n1, shape[1])) + tuple(shape[2:])
 
 
+def write_param(group: h5py.Group, param: Parameterization) -> None:
+    """Write a parameterization into ``group``: attribute ``parameterization`` (its kind) and
+    an ``axes`` subgroup with one dataset of nodes per axis, described by its attributes
+    (``docs/file-format.md``).  The one layout of every stored table and encoded table."""
+    group.attrs["parameterization"] = param.kind
+    axes = group.create_group("axes")
+    for d, a in enumerate(param.axes):
+        ds = axes.create_dataset(str(d), data=a.nodes)
+        ds.attrs.update(a.describe())
+
+
+def read_param(group: h5py.Group) -> Parameterization:
+    """Inverse of :func:`write_param`; a missing or malformed layout raises StoreError."""
+    path, where = group.file.filename, group.name
+    if "axes" not in group:
+        raise StoreError(path, f"{where}/axes", "missing")
+    kind = _attr(path, group, "parameterization", str)
+    axes_g = group["axes"]
+    try:
+        axes = [(dict(axes_g[str(d)].attrs), axes_g[str(d)][...]) for d in range(len(axes_g))]
+        return from_description(kind, axes)
+    except (KeyError, GridError, TypeError, ValueError) as exc:
+        raise StoreError(path, f"{where}/axes", str(exc)) from None
+
+
 def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip4",
                       provenance: Mapping[str, Any] | None = None) -> str:
     """Write ``table`` to ``/tables/<name>`` of an open file; returns the group path.
@@ -96,12 +121,9 @@ def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip
                      compression="gzip", compression_opts=4, shuffle=False, fletcher32=True)
     if table.uncertainty is not None:
         g.create_dataset("uncertainty", data=np.asarray(table.uncertainty[...]), chunks=chunk_shape(shape), **opts)
-    axes = g.create_group("axes")
-    for d, a in enumerate(table.param.axes):
-        ds = axes.create_dataset(str(d), data=a.nodes)
-        ds.attrs.update(a.describe())
+    write_param(g, table.param)
     g.attrs.update({
-        "parameterization": table.param.kind, "units": table.units, "channels": table.channels,
+        "units": table.units, "channels": table.channels,
         "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "method": table.method,
         "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
         "software_version": software_version(), "filter": filter,
@@ -131,13 +153,7 @@ def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: i
     for key in ("values", "mask", "axes"):
         if key not in g:
             raise StoreError(path, f"{where}/{key}", "missing")
-    kind = _attr(path, g, "parameterization", str)
-    axes_g = g["axes"]
-    try:
-        axes = [(dict(axes_g[str(d)].attrs), axes_g[str(d)][...]) for d in range(len(axes_g))]
-        param = from_description(kind, axes)
-    except (KeyError, GridError, TypeError, ValueError) as exc:
-        raise StoreError(path, f"{where}/axes", str(exc)) from None
+    param = read_param(g)
     values, mask = g["values"], g["mask"]
     channels = _attr(path, g, "channels", int)
     if values.dtype.kind != "f" or values.shape != param.shape + (channels,):

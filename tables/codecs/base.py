@@ -26,29 +26,12 @@ from numpy.typing import NDArray
 
 from sim.brdf.base import BRDF
 from tables.codecs.errors import CodecError, CodecFormatError
-from tables.param import Parameterization, from_description
+from tables.h5tables import read_param, write_param
+from tables.param import Parameterization
 from tables.table import Table, as_rows
 
 #: HDF5 filters of the lossless path (and of every payload dataset): shuffle + gzip.
 GZIP_LEVEL = 6
-
-
-def write_param(group: h5py.Group, param: Parameterization) -> None:
-    """Write a parameterization as attributes: ``param_kind``, ``param_axes`` (JSON) and nodes."""
-    group.attrs["param_kind"] = param.kind
-    group.attrs["param_axes"] = json.dumps([a.describe() for a in param.axes])
-    for d, a in enumerate(param.axes):
-        group.attrs[f"param_nodes_{d}"] = a.nodes
-
-
-def read_param(group: h5py.Group) -> Parameterization:
-    """Inverse of :func:`write_param`."""
-    try:
-        axes = json.loads(group.attrs["param_axes"])
-        nodes = [np.asarray(group.attrs[f"param_nodes_{d}"]) for d in range(len(axes))]
-        return from_description(str(group.attrs["param_kind"]), list(zip(axes, nodes)))
-    except KeyError as exc:
-        raise CodecFormatError(group.name, f"missing parameterization attribute {exc}") from None
 
 
 def write_array(group: h5py.Group, name: str, data: NDArray, level: int = GZIP_LEVEL) -> h5py.Dataset:
@@ -71,10 +54,14 @@ def read_array(group: h5py.Group, name: str) -> NDArray:
 
 
 def payload_nbytes(group: h5py.Group) -> int:
-    """Sum of the stored (filtered) sizes of every dataset under ``group``, in bytes."""
+    """Stored (filtered) bytes of every dataset under ``group`` except the grid description.
+
+    The parameterization's ``axes`` (written by :func:`tables.h5tables.write_param`) is the
+    grid description, not payload, just as the MERL header is not counted against raw size.
+    """
     sizes: list[int] = []
-    group.visititems(lambda _, obj: sizes.append(obj.id.get_storage_size())
-                     if isinstance(obj, h5py.Dataset) else None)
+    group.visititems(lambda name, obj: sizes.append(obj.id.get_storage_size())
+                     if isinstance(obj, h5py.Dataset) and not name.startswith("axes/") else None)
     return int(sum(sizes))
 
 
