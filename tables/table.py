@@ -210,7 +210,6 @@ class Table(BRDF):
         return self.values.reshape(-1, self.channels)[cells]
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
-        wi, wo = as_rows(wi, out.shape[0]), as_rows(wo, out.shape[0])
         up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
         out[:] = 0.0
         if not np.any(up):
@@ -271,15 +270,6 @@ class Table(BRDF):
         z = sqrt(1 - x² - y²); pixels outside the unit disk are 0.  Shape (size, size, C).
         """
         return hemisphere_image(self, wi, size)
-
-
-def as_rows(w: NDArray, m: int) -> NDArray[np.float64]:
-    """``w`` as a C-contiguous (m, 3) array (the BRDF base may hand over one (3,) row).
-
-    Works around ``sim.brdf.base._gather`` returning shape (3,) when a direction is
-    broadcast along every leading axis.
-    """
-    return np.ascontiguousarray(np.broadcast_to(w.reshape(-1, 3), (m, 3)))
 
 
 def directional_albedo(brdf: BRDF, wi: ArrayLike, n_theta: int = 48, n_phi: int = 96) -> NDArray[np.float64]:

@@ -28,7 +28,7 @@ from sim.brdf.base import BRDF
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.h5tables import read_param, write_param
 from tables.param import Parameterization
-from tables.table import Table, as_rows
+from tables.table import Table
 
 #: HDF5 filters of the lossless path (and of every payload dataset): shuffle + gzip.
 GZIP_LEVEL = 6
@@ -176,7 +176,6 @@ class EncodedTable(BRDF):
         return self.decoded().lookup(coords)
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
-        wi, wo = as_rows(wi, out.shape[0]), as_rows(wo, out.shape[0])
         up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
         out[:] = 0.0
         if np.any(up):

@@ -31,7 +31,6 @@ from sim.brdf.base import BRDF
 from tables.errors import FormatError
 from tables.formats._io import file_size, read_array, read_exact
 from tables.formats._rgl_kernels import build_cdfs, rgl_eval_rows
-from tables.table import as_rows
 
 MAGIC = b"tensor_file\x00"
 DTYPES = {1: "<u1", 2: "<i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<u8", 8: "<i8",
@@ -202,7 +201,6 @@ class RGLMaterial(BRDF):
         return f"RGLMaterial({os.path.basename(self.path)!r}, {self.description!r}, channels={self.channels})"
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
-        wi, wo = as_rows(wi, out.shape[0]), as_rows(wo, out.shape[0])
         rgl_eval_rows(wi, wo, self.isotropic, self.reduction, self.jacobian, self._phi, self._theta,
                       self._ndf, *self._ndf_hw, self._sigma, *self._sigma_hw, self._vndf, self._marg,
                       self._cond, *self._vndf_hw, self._spectra, *self._spectra_hw, out)

@@ -138,3 +138,15 @@ def test_constructor_validation():
         Table(p, np.ones(p.shape + (2,)), wavelengths_nm=[500.0])
     with pytest.raises(GridError, match="Parameterization"):
         Table("halfdiff3", np.ones(p.shape))
+
+
+def test_one_direction_against_many_on_tables_and_encoded_tables():
+    """The BRDF base hands (M, 3) rows to every kernel, also when one direction is broadcast."""
+    from tables.codecs import encode
+
+    table = Table.from_brdf(Lambertian(0.4), halfdiff3(6, 6, 6))
+    wo = np.array([[0.0, 0.6, 0.8], [0.6, 0.0, 0.8], [0.0, 0.0, 1.0]])
+    for brdf in (table, encode(table, "lossless")):
+        f = brdf.eval(np.array([0.0, 0.0, 1.0]), wo)
+        assert f.shape == (3, 1)
+        np.testing.assert_allclose(f, 0.4 / np.pi, rtol=1e-12)
