@@ -3,6 +3,8 @@
 Prints, for N = 1e6 random (wi, wo) pairs on the upper hemisphere, float64, RGB:
 GGX conductor (exact complex Fresnel, Au), Cook-Torrance, Lambertian and a 3-component mix,
 on 1 thread and on all threads, plus a plain-NumPy GGX conductor as the peer baseline.
+A ceiling line times a loop that does only the 8 square roots and 2 divisions per row that
+the exact GGX conductor needs, so the gap to it shows what the rest of the kernel costs.
 Peak extra memory is what ``eval`` allocated beyond its output (tracemalloc; NumPy
 allocations are traced), so "bounded" means a constant independent of N.
 
@@ -12,6 +14,7 @@ Run: ``.venv/bin/python bench/bench_brdf.py [--n 1000000] [--repeat 5]``
 from __future__ import annotations
 
 import argparse
+import math
 import time
 import tracemalloc
 
@@ -44,6 +47,24 @@ def numpy_ggx_conductor(wi: np.ndarray, wo: np.ndarray, alpha: float, n: np.ndar
     cos_d = np.einsum("ij,ij->i", wi, h)
     f = conductor(cos_d[:, None], n, k)
     return (d * g / (4.0 * wi[:, 2] * wo[:, 2]))[:, None] * f
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sqrt_div_ceiling(wi, wo, out):
+    """8 square roots and 2 divisions per row and nothing else: the floor of the GGX kernel.
+
+    The fused GGX conductor needs exactly this many (two for Smith, two per channel for the
+    exact conductor Fresnel, two divisions), so this loop bounds its speed on this CPU.
+    """
+    a, b, o = wi.reshape(-1), wo.reshape(-1), out.reshape(-1)
+    for r in range(o.shape[0] // 3):
+        x, y, z = a[3 * r] + 2.0, a[3 * r + 1] + 2.0, a[3 * r + 2] + 2.0
+        u, v, w = b[3 * r] + 2.0, b[3 * r + 1] + 2.0, b[3 * r + 2] + 2.0
+        p = math.sqrt(x) + math.sqrt(y) + math.sqrt(z) + math.sqrt(u)
+        q = math.sqrt(v) + math.sqrt(w) + math.sqrt(x + u) + math.sqrt(y + v)
+        o[3 * r] = p / q
+        o[3 * r + 1] = q / p
+        o[3 * r + 2] = p
 
 
 def time_eval(fn, repeat: int) -> float:
@@ -94,6 +115,10 @@ def main() -> None:
             rates.append(args.n / time_eval(lambda: model.eval(wi, wo), args.repeat) / 1e6)
         extra = peak_extra_bytes(lambda: model.eval(wi, wo), out_bytes) / 2**20
         print(f"{name:40s} {rates[0]:9.1f} M/s {rates[1]:9.1f} M/s {rates[1] / rates[0]:7.2f}x {extra:10.2f}")
+    numba.set_num_threads(1)
+    out = np.empty((args.n, 3))
+    rate = args.n / time_eval(lambda: _sqrt_div_ceiling(wi, wo, out), args.repeat) / 1e6
+    print(f"{'ceiling: 8 sqrt + 2 div per row only':40s} {rate:9.1f} M/s")
     n_au, k_au = metal_index("Au")
     numba.set_num_threads(threads_all)
     rate = args.n / time_eval(lambda: numpy_ggx_conductor(wi, wo, 0.3, n_au, k_au), args.repeat) / 1e6

@@ -26,6 +26,9 @@ import numpy as np
 JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 njit = numba.njit
+
+#: Directions may be off unit length by at most this much (float32 input within it is fine).
+UNIT_TOLERANCE = 1e-5
 prange = numba.prange
 
 

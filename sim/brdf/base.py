@@ -15,17 +15,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.errors import DirectionError, ParameterError
-from sim.numerics import first_invalid_direction, threads_for
+from sim.numerics import UNIT_TOLERANCE, first_invalid_direction, threads_for
 
-#: Directions may be off unit length by at most this much (float32 input within it is fine).
-UNIT_TOLERANCE = 1e-5
 
 #: Rows per chunk when inputs must be gathered through broadcasting.
 CHUNK_ROWS = 1 << 16
 
 
-def as_directions(w: ArrayLike, name: str) -> NDArray[np.float64]:
+def as_directions(w: ArrayLike, name: str, check_rows: bool = True) -> NDArray[np.float64]:
     """Validate a direction array and return it as float64 of shape ``(..., 3)``.
+
+    ``check_rows=False`` checks only dtype and shape, for callers whose kernel tests every
+    row itself (see :attr:`BRDF.checks_rows`).
 
     Raises
     ------
@@ -39,6 +40,8 @@ def as_directions(w: ArrayLike, name: str) -> NDArray[np.float64]:
     arr = arr.astype(np.float64, copy=False)
     if arr.ndim == 0 or arr.shape[-1] != 3:
         raise DirectionError(f"{name} must have shape (..., 3); got shape {arr.shape}")
+    if not check_rows:
+        return arr
     flat = np.ascontiguousarray(arr).reshape(-1, 3)
     with threads_for(flat.shape[0]):
         bad = first_invalid_direction(flat, UNIT_TOLERANCE)
@@ -124,6 +127,10 @@ class BRDF:
         True when f(wi, wo) = f(wo, wi) holds for the model.
     conserves_energy : bool
         True when the directional albedo never exceeds 1 for valid parameters.
+    checks_rows : bool
+        True when :meth:`_eval_rows` tests every row for a finite unit vector itself and
+        returns the number of bad rows; :meth:`eval` then reads the inputs once and runs
+        the full check (for its error message) only when that number is not 0.
     """
 
     channels: int = 1
@@ -131,6 +138,7 @@ class BRDF:
     is_delta: bool = False
     is_reciprocal: bool = True
     conserves_energy: bool = True
+    checks_rows: bool = False
 
     def eval(self, wi: ArrayLike, wo: ArrayLike) -> NDArray[np.float64]:
         """Evaluate f_r(wi, wo) in 1/sr.
@@ -151,9 +159,19 @@ class BRDF:
         DirectionError
             Bad shapes, non-finite entries, or directions off unit length by more than 1e-5.
         """
-        wi = as_directions(wi, "wi")
-        wo = as_directions(wo, "wo")
-        return eval_pairs(self._eval_rows, wi, wo, self.channels)
+        if not self.checks_rows:
+            return eval_pairs(self._eval_rows, as_directions(wi, "wi"), as_directions(wo, "wo"), self.channels)
+        bad = [0]
+
+        def counted(wi_rows: NDArray, wo_rows: NDArray, out_rows: NDArray) -> None:
+            bad[0] += self._eval_rows(wi_rows, wo_rows, out_rows)
+
+        out = eval_pairs(counted, as_directions(wi, "wi", False), as_directions(wo, "wo", False), self.channels)
+        if bad[0]:
+            as_directions(wi, "wi")  # raises, naming the first bad row
+            as_directions(wo, "wo")
+            raise DirectionError(f"{bad[0]} rows of wi or wo are not finite unit vectors")
+        return out
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         raise NotImplementedError

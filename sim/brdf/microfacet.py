@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sim.brdf import ggx_conductor
 from sim.brdf.base import BRDF, as_directions, broadcast_channels, scalar_param
 from sim.brdf.distributions import (
     BLINN, DISTRIBUTION_CODES, GGX, MASK_CORRELATED, MASK_SEPARABLE, MASK_VGROOVE, MASKING_CODES,
@@ -249,12 +250,28 @@ class Microfacet(BRDF):
         self._fresnel_constants = self.fresnel.kernel_constants(self.channels)
         self._scale = broadcast_channels(scale_arr, self.channels)
         self.conserves_energy = distribution.mask != MASK_VGROOVE and distribution.kind != BLINN
+        ggx_smith = distribution.kind == GGX and distribution.mask != MASK_VGROOVE
+        self.checks_rows = ggx_conductor.applies(
+            ggx_smith, self.fresnel.kind == CONDUCTOR, self.fresnel.p0, self.fresnel.p1, self.channels)
+        if self.checks_rows:
+            self._fused_constants = ggx_conductor.kernel_constants(
+                self._fresnel_constants, self._scale, distribution.px, distribution.py,
+                distribution.mask == MASK_CORRELATED)
 
     def __repr__(self) -> str:
         d = self.distribution
         return f"Microfacet({d.name}, px={d.px:g}, py={d.py:g}, masking={d.masking}, fresnel={self.fresnel.label})"
 
-    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> int:
+        """Write f_r into ``out``; returns the number of bad rows (see ``checks_rows``)."""
+        if not self.checks_rows:
+            self._general_rows(wi, wo, out)
+            return 0
+        d = self.distribution
+        return ggx_conductor.evaluate(wi, wo, d.px, d.py, d.mask == MASK_CORRELATED, self._fused_constants,
+                                      out, self._general_rows)
+
+    def _general_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         d = self.distribution
         _microfacet_rows(wi, wo, d.kind, d.mask, d.px, d.py, self.fresnel.kind, self._fresnel_constants, self._scale, out)
 

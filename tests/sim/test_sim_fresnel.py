@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sim.brdf import Distribution, Microfacet
@@ -76,6 +76,7 @@ def test_conductor_reference(name, n, k, expected):
 @settings(max_examples=150, deadline=None)
 @given(st.floats(0.0, 1.0), st.floats(0.01, 10.0), st.floats(0.0, 1e4))
 def test_conductor_matches_complex_reference(cos_i, n, k):
+    assume(not (cos_i == 0.0 and n == 1.0 and k == 0.0))  # the textbook form is 0/0 there
     rs, rp = conductor(cos_i, n, k, polarized=True)
     ref_s, ref_p = reference_rs_rp(cos_i, n, k)
     for got, ref in ((rs, ref_s), (rp, ref_p)):
