@@ -3,6 +3,8 @@
 Prints, for N = 1e6 random (wi, wo) pairs on the upper hemisphere, float64, RGB:
 GGX conductor (exact complex Fresnel, Au), Cook-Torrance, Lambertian and a 3-component mix,
 on 1 thread and on all threads, plus a plain-NumPy GGX conductor as the peer baseline.
+Also the GGX conductor's opt-in float32 mode (float32 directions in, float32 out) and its
+largest relative difference from float64 on the same directions.
 A ceiling line times a loop that does only the 8 square roots and 2 divisions per row that
 the exact GGX conductor needs, so the gap to it shows what the rest of the kernel costs.
 Peak extra memory is what ``eval`` allocated beyond its output (tracemalloc; NumPy
@@ -115,6 +117,18 @@ def main() -> None:
             rates.append(args.n / time_eval(lambda: model.eval(wi, wo), args.repeat) / 1e6)
         extra = peak_extra_bytes(lambda: model.eval(wi, wo), out_bytes) / 2**20
         print(f"{name:40s} {rates[0]:9.1f} M/s {rates[1]:9.1f} M/s {rates[1] / rates[0]:7.2f}x {extra:10.2f}")
+    ggx = models["GGX conductor (Au, exact)"]
+    wi32, wo32 = wi.astype(np.float32), wo.astype(np.float32)
+    rates = []
+    for threads in (1, threads_all):
+        numba.set_num_threads(threads)
+        rates.append(args.n / time_eval(lambda: ggx.eval(wi32, wo32, dtype=np.float32), args.repeat) / 1e6)
+    extra = peak_extra_bytes(lambda: ggx.eval(wi32, wo32, dtype=np.float32), out_bytes // 2) / 2**20
+    print(f"{'GGX conductor, opt-in float32':40s} {rates[0]:9.1f} M/s {rates[1]:9.1f} M/s {rates[1] / rates[0]:7.2f}x {extra:10.2f}")
+    f32, f64 = ggx.eval(wi32, wo32, dtype=np.float32), ggx.eval(wi32, wo32)
+    up = f64 > 0
+    print(f"  float32 vs float64 on the same directions: max relative difference "
+          f"{np.max(np.abs(f32[up] - f64[up]) / f64[up]):.2e} (bound 1e-5)")
     numba.set_num_threads(1)
     out = np.empty((args.n, 3))
     rate = args.n / time_eval(lambda: _sqrt_div_ceiling(wi, wo, out), args.repeat) / 1e6

@@ -22,11 +22,12 @@ from sim.numerics import UNIT_TOLERANCE, first_invalid_direction, threads_for
 CHUNK_ROWS = 1 << 16
 
 
-def as_directions(w: ArrayLike, name: str, check_rows: bool = True) -> NDArray[np.float64]:
-    """Validate a direction array and return it as float64 of shape ``(..., 3)``.
+def as_directions(w: ArrayLike, name: str, check_rows: bool = True, dtype: type = np.float64) -> NDArray:
+    """Validate a direction array and return it as ``dtype`` (float64) of shape ``(..., 3)``.
 
     ``check_rows=False`` checks only dtype and shape, for callers whose kernel tests every
-    row itself (see :attr:`BRDF.checks_rows`).
+    row itself (see :attr:`BRDF.checks_rows`).  ``dtype=np.float32`` serves the float32
+    kernels.
 
     Raises
     ------
@@ -37,7 +38,7 @@ def as_directions(w: ArrayLike, name: str, check_rows: bool = True) -> NDArray[n
     arr = np.asarray(w)
     if arr.dtype.kind not in "fiu":
         raise DirectionError(f"{name} must be a real numeric array; got dtype {arr.dtype}")
-    arr = arr.astype(np.float64, copy=False)
+    arr = arr.astype(dtype, copy=False)
     if arr.ndim == 0 or arr.shape[-1] != 3:
         raise DirectionError(f"{name} must have shape (..., 3); got shape {arr.shape}")
     if not check_rows:
@@ -70,7 +71,8 @@ def eval_pairs(
     wi: NDArray,
     wo: NDArray,
     channels: int,
-) -> NDArray[np.float64]:
+    dtype: type = np.float64,
+) -> NDArray:
     """Apply a row kernel to broadcast direction pairs.
 
     Parameters
@@ -81,6 +83,8 @@ def eval_pairs(
         Validated directions.
     channels : int
         C, the size of the output's last axis.
+    dtype : {np.float64, np.float32}
+        The output's dtype.
 
     Returns
     -------
@@ -92,7 +96,7 @@ def eval_pairs(
         raise DirectionError(
             f"wi and wo leading shapes {wi.shape[:-1]} and {wo.shape[:-1]} do not broadcast"
         ) from None
-    out = np.empty(shape + (channels,), dtype=np.float64)
+    out = np.empty(shape + (channels,), dtype=dtype)
     rows = out.reshape(-1, channels)
     with threads_for(rows.shape[0]):
         _feed(kernel, wi, wo, shape, rows)
@@ -109,6 +113,30 @@ def _feed(kernel: Callable[[NDArray, NDArray, NDArray], None], wi: NDArray, wo: 
     for start in range(0, total, CHUNK_ROWS):
         index = np.arange(start, min(start + CHUNK_ROWS, total))
         kernel(_gather(wi, shape, index), _gather(wo, shape, index), rows[start : start + index.size])
+
+
+def output_dtype(dtype: object) -> type:
+    """np.float64 or np.float32 for ``dtype``; a :class:`ParameterError` for anything else."""
+    try:
+        kind = np.dtype(dtype).type
+    except TypeError:
+        kind = None
+    if kind not in (np.float64, np.float32):
+        raise ParameterError(f"dtype must be float64 or float32; got {dtype!r}")
+    return kind
+
+
+def _in_float64_chunks(kernel: Callable[[NDArray, NDArray, NDArray], None]) -> Callable:
+    """Wrap a float64 row kernel to fill a float32 output, through a bounded float64 chunk."""
+
+    def run(wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        for start in range(0, out.shape[0], CHUNK_ROWS):
+            stop = min(start + CHUNK_ROWS, out.shape[0])
+            part = np.empty((stop - start, out.shape[1]))
+            kernel(wi[start:stop], wo[start:stop], part)
+            out[start:stop] = part
+
+    return run
 
 
 class BRDF:
@@ -131,6 +159,9 @@ class BRDF:
         True when :meth:`_eval_rows` tests every row for a finite unit vector itself and
         returns the number of bad rows; :meth:`eval` then reads the inputs once and runs
         the full check (for its error message) only when that number is not 0.
+    has_float32_kernel : bool
+        True when :meth:`_eval_rows` also takes float32 rows and output and computes in
+        float32 (``eval(..., dtype=np.float32)``).
     """
 
     channels: int = 1
@@ -139,8 +170,9 @@ class BRDF:
     is_reciprocal: bool = True
     conserves_energy: bool = True
     checks_rows: bool = False
+    has_float32_kernel: bool = False
 
-    def eval(self, wi: ArrayLike, wo: ArrayLike) -> NDArray[np.float64]:
+    def eval(self, wi: ArrayLike, wo: ArrayLike, dtype: type = np.float64) -> NDArray:
         """Evaluate f_r(wi, wo) in 1/sr.
 
         Parameters
@@ -148,25 +180,34 @@ class BRDF:
         wi, wo : array_like, shape (..., 3)
             Unit directions toward the light and toward the detector (local frame, z =
             normal).  Leading axes broadcast.
+        dtype : {np.float64, np.float32}, optional
+            Opt-in float32: models with :attr:`has_float32_kernel` then compute in float32
+            (within 1e-5 relative of float64 on the same directions, and faster); the others
+            compute in float64 and round the result.
 
         Returns
         -------
-        ndarray, shape ``broadcast(wi.shape[:-1], wo.shape[:-1]) + (channels,)``, float64
+        ndarray, shape ``broadcast(wi.shape[:-1], wo.shape[:-1]) + (channels,)``, ``dtype``
             Zero where either direction is at or below the horizon.  Never NaN or Inf.
 
         Raises
         ------
         DirectionError
             Bad shapes, non-finite entries, or directions off unit length by more than 1e-5.
+        ParameterError
+            ``dtype`` is neither float64 nor float32.
         """
-        if not self.checks_rows:
-            return eval_pairs(self._eval_rows, as_directions(wi, "wi"), as_directions(wo, "wo"), self.channels)
+        out_type = output_dtype(dtype)
+        in_type = np.float32 if out_type == np.float32 and self.has_float32_kernel else np.float64
+        wi_arr = as_directions(wi, "wi", not self.checks_rows, in_type)
+        wo_arr = as_directions(wo, "wo", not self.checks_rows, in_type)
         bad = [0]
 
         def counted(wi_rows: NDArray, wo_rows: NDArray, out_rows: NDArray) -> None:
-            bad[0] += self._eval_rows(wi_rows, wo_rows, out_rows)
+            bad[0] += self._eval_rows(wi_rows, wo_rows, out_rows) or 0
 
-        out = eval_pairs(counted, as_directions(wi, "wi", False), as_directions(wo, "wo", False), self.channels)
+        kernel = counted if in_type == out_type else _in_float64_chunks(counted)
+        out = eval_pairs(kernel, wi_arr, wo_arr, self.channels, out_type)
         if bad[0]:
             as_directions(wi, "wi")  # raises, naming the first bad row
             as_directions(wo, "wo")

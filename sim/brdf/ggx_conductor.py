@@ -2,7 +2,7 @@
 
 :class:`sim.brdf.Microfacet` hands its rows to this kernel when the distribution is GGX
 with Smith masking (height-correlated or separable), the Fresnel term is an exact conductor
-with three channels, and n, k lie in [:data:`NK_MIN`, :data:`NK_MAX`].  It computes the
+with three channels, and n, k lie in [1e-3, 1e6] (:data:`FLOAT64`).  It computes the
 same f_r as the general two-pass kernel, written so that one row costs eight square roots
 and two divisions, and the loop vectorizes (AVX-512 on the benchmark machine):
 
@@ -25,39 +25,40 @@ and two divisions, and the loop vectorizes (AVX-512 on the benchmark machine):
   cβ = sqrt(c² β²) a single root.  The three channels' denominators share one division.
 
 Rows whose half vector is tiny or whose directions lie within 1e-100 of the horizon
-(:func:`deep_grazing`: |wi + wo|² < :data:`HH_MIN` or min(iz, oz) < :data:`Z_MIN`, both only
-reachable within about 1e-15 rad of the horizon) are left to the general kernel, which
-normalizes first.  On every other row, with n, k in [:data:`NK_MIN`, :data:`NK_MAX`] and
-α in [1e-7, 10], each intermediate stays within 1e-263 .. 1e264 (no underflow or
+(:func:`deep_grazing`: |wi + wo|² < 4e-30 or min(iz, oz) < 1e-100, both only reachable
+within about 1e-15 rad of the horizon) are left to the general kernel, which normalizes
+first.  On every other row, with n, k in [1e-3, 1e6] and α in [1e-7, 10], each intermediate stays within 1e-263 .. 1e264 (no underflow or
 overflow), so no clamps are needed.  F <= 1 holds by construction (R_s and R_p/R_s are
 ratios of a sum to a larger sum).  The kernel also checks that every row is a finite unit
 vector (the test of :func:`sim.numerics.first_invalid_direction`), so the inputs are read
 once.
+
+Opt-in float32 (``BRDF.eval(..., dtype=np.float32)``): the same source compiled with
+float32 arithmetic (:data:`FLOAT32`), which on AVX-512 runs 16 lanes and about 1.7x the
+rows per second.  Its ranges are narrower so that nothing leaves float32's range
+(n, k in [0.03, 300]; rows within 1e-10 of the horizon or with cos θd < 1e-5 go to the
+float64 general kernel), each channel takes its own division, and the result is within
+2e-6 relative of float64 on the same (float32) directions (``tests/sim/test_sim_ggx_fused.py``
+checks 1e-5 over random parameters).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from sim.numerics import JIT, UNIT_TOLERANCE, first_invalid_direction, njit, prange
+from sim.numerics import JIT, UNIT_TOLERANCE, first_invalid_direction, njit, prange, threads_for
 
 #: The kernel's test of a row: | |w|² - 1 | <= UNIT_LIMIT.
 UNIT_LIMIT = 2.0 * UNIT_TOLERANCE
-#: Rows per chunk of the deep-grazing fallback.
-FALLBACK_ROWS = 1 << 16
-
-#: Range of n and k for which the fused kernel's shared denominator can neither underflow
-#: nor overflow in float64 (every tabulated metal lies well inside).
-NK_MIN, NK_MAX = 1e-3, 1e6
-#: Rows with |wi + wo|² below this (cos θd < 1e-15) go to the general kernel.
-HH_MIN = 4e-30
-#: Rows with a direction closer than this to the horizon (cos θ) go to the general kernel.
-Z_MIN = 1e-100
-#: Rows per parallel block.
-BLOCK = 8192
+#: Rows per flag count: the kernel counts flagged rows per span, so the caller rescans only
+#: the spans that have any.
+SPAN = 1024
+#: Spans per parallel block.
+SPANS_PER_BLOCK = 8
 
 _INV_PI = 1.0 / math.pi
 
@@ -67,7 +68,8 @@ def _conductor_ratio(c2, s2, two_c2, e1, e2, two_nk):
     """(numerator, denominator) of 2F, the unpolarized conductor reflectance times 2.
 
     Everything is scaled by 2 (P = 2β² or 2nk, 2cβ = sqrt(2c² · 2β²)), which leaves both
-    ratios unchanged and saves a multiplication (module docstring).
+    ratios unchanged and saves a multiplication (module docstring).  Free of literals, so
+    it keeps the precision of its arguments.
     """
     t1 = e1 - s2
     s = math.sqrt(t1 * t1 + e2)
@@ -87,121 +89,157 @@ def _conductor_ratio(c2, s2, two_c2, e1, e2, two_nk):
     return num_s * (den_p + num_p), den_s * den_p  # F = ratio / 2: the 1/2 is in the scale
 
 
-@njit(inline="always", **JIT)
-def _row_is_bad(x, y, z, limit):
-    n2 = x * x + y * y + z * z
-    return not (abs(n2 - 1.0) <= limit)  # also true for NaN and Inf
+def _make_kernels(name: str, float_type: type, hh_min: float, z_min: float, shared_division: bool):
+    """Compile the block loop and its parallel driver for one floating-point type.
 
-
-@njit(fastmath={"contract"}, **JIT)
-def _block(a, b, o, ax, ay, correlated, k, limit):
-    """Flat (3 m,) blocks a = wi, b = wo into o; returns the number of flagged rows.
-
-    Indices start at 0 so numba can drop its negative-index wraparound and the loop
-    vectorizes (with a loop starting at an arbitrary row it does not).
+    Every literal is a closure constant of ``float_type`` so that float32 arithmetic is not
+    promoted to float64.  ``shared_division`` (a compile-time constant) selects the float64
+    layout: one division for D G and one for the three Fresnel channels.  Without it
+    (float32, whose range is smaller) D G takes two divisions and each channel one, so that
+    no intermediate leaves float32's range.
     """
-    ax2, ay2 = ax * ax, ay * ay
-    inv_ax2, inv_ay2 = 1.0 / ax2, 1.0 / ay2
-    e10, e11, e12, e20, e21, e22, nk0, nk1, nk2, s0, s1, s2_ = k  # nk here is 2 n k
-    flagged = 0
-    for r in range(o.shape[0] // 3):
-        ix, iy, iz = a[3 * r], a[3 * r + 1], a[3 * r + 2]
-        ox, oy, oz = b[3 * r], b[3 * r + 1], b[3 * r + 2]
-        hx, hy, hz = ix + ox, iy + oy, iz + oz
-        hh = hx * hx + hy * hy + hz * hz
-        lowest = min(iz, oz)
-        bad = _row_is_bad(ix, iy, iz, limit) | _row_is_bad(ox, oy, oz, limit)
-        flagged += bad | ((lowest > 0.0) & ((hh < HH_MIN) | (lowest < Z_MIN)))
-        c2 = min(max(0.25 * hh, 0.25 * HH_MIN), 1.0)  # the floor only matters below the horizon
-        s2 = 1.0 - c2
-        t = hx * hx * inv_ax2 + hy * hy * inv_ay2 + hz * hz
-        ri = math.sqrt(iz * iz + (ax2 * ix * ix + ay2 * iy * iy))
-        ro = math.sqrt(oz * oz + (ax2 * ox * ox + ay2 * oy * oy))
-        mask = (oz * ri + iz * ro) if correlated else (iz + ri) * (oz + ro)  # correlated: x 2 in the scale
-        g = hh * hh / (t * t * mask) if lowest > 0.0 else 0.0
-        two_c2 = 2.0 * c2
-        n0, d0 = _conductor_ratio(c2, s2, two_c2, e10, e20, nk0)
-        n1, d1 = _conductor_ratio(c2, s2, two_c2, e11, e21, nk1)
-        n2, d2 = _conductor_ratio(c2, s2, two_c2, e12, e22, nk2)
-        d01 = d0 * d1
-        inv = 1.0 / (d01 * d2)
-        o[3 * r] = s0 * g * (n0 * (d1 * d2) * inv)
-        o[3 * r + 1] = s1 * g * (n1 * (d0 * d2) * inv)
-        o[3 * r + 2] = s2_ * g * (n2 * d01 * inv)
-    return flagged
+    zero, one, two, quarter = (float_type(v) for v in (0.0, 1.0, 2.0, 0.25))
+    hh_min, z_min, c2_floor = float_type(hh_min), float_type(z_min), float_type(hh_min / 4.0)
+
+    def block(a, b, o, ax, ay, correlated, k, limit):
+        ax2, ay2 = ax * ax, ay * ay
+        inv_ax2, inv_ay2 = one / ax2, one / ay2
+        e10, e11, e12, e20, e21, e22, nk0, nk1, nk2, s0, s1, s2_ = k  # nk here is 2 n k
+        flagged = 0
+        for r in range(o.shape[0] // 3):  # from 0, so numba drops negative-index wraparound
+            ix, iy, iz = a[3 * r], a[3 * r + 1], a[3 * r + 2]
+            ox, oy, oz = b[3 * r], b[3 * r + 1], b[3 * r + 2]
+            ni, no = ix * ix + iy * iy + iz * iz, ox * ox + oy * oy + oz * oz
+            hx, hy, hz = ix + ox, iy + oy, iz + oz
+            hh = hx * hx + hy * hy + hz * hz
+            lowest = min(iz, oz)
+            bad = (not (abs(ni - one) <= limit)) | (not (abs(no - one) <= limit))  # NaN too
+            flagged += bad | ((lowest > zero) & ((hh < hh_min) | (lowest < z_min)))
+            c2 = min(max(quarter * hh, c2_floor), one)  # the floor only matters below the horizon
+            s2 = one - c2
+            t = hx * hx * inv_ax2 + hy * hy * inv_ay2 + hz * hz
+            ri = math.sqrt(iz * iz + (ax2 * ix * ix + ay2 * iy * iy))
+            ro = math.sqrt(oz * oz + (ax2 * ox * ox + ay2 * oy * oy))
+            mask = (oz * ri + iz * ro) if correlated else (iz + ri) * (oz + ro)  # correlated: x 2 in the scale
+            if shared_division:
+                g = hh * hh / (t * t * mask) if lowest > zero else zero
+            else:  # hh / t lies in [min(1, α²), max(1, α²)], so float32 holds every factor
+                ratio = hh / t
+                g = ratio * ratio / mask if lowest > zero else zero
+            two_c2 = two * c2
+            n0, d0 = _conductor_ratio(c2, s2, two_c2, e10, e20, nk0)
+            n1, d1 = _conductor_ratio(c2, s2, two_c2, e11, e21, nk1)
+            n2, d2 = _conductor_ratio(c2, s2, two_c2, e12, e22, nk2)
+            if shared_division:
+                d01 = d0 * d1
+                inv = one / (d01 * d2)
+                f0, f1, f2 = n0 * (d1 * d2) * inv, n1 * (d0 * d2) * inv, n2 * d01 * inv
+            else:
+                f0, f1, f2 = n0 / d0, n1 / d1, n2 / d2
+            o[3 * r] = s0 * g * f0
+            o[3 * r + 1] = s1 * g * f1
+            o[3 * r + 2] = s2_ * g * f2
+        return flagged
+
+    block.__qualname__ = block.__name__ = f"_block_{name}"  # distinct numba cache entries
+    block_jit = njit(fastmath={"contract"}, **JIT)(block)
+
+    def rows_kernel(wi, wo, ax, ay, correlated, constants, limit, out, flags):
+        rows = wi.shape[0]
+        a, b, o = wi.reshape(-1), wo.reshape(-1), out.reshape(-1)
+        spans = (rows + SPAN - 1) // SPAN
+        flagged = 0
+        for blk in prange((spans + SPANS_PER_BLOCK - 1) // SPANS_PER_BLOCK):
+            for span in range(blk * SPANS_PER_BLOCK, min((blk + 1) * SPANS_PER_BLOCK, spans)):
+                lo, hi = 3 * span * SPAN, 3 * min((span + 1) * SPAN, rows)
+                flags[span] = block_jit(a[lo:hi], b[lo:hi], o[lo:hi], ax, ay, correlated, constants, limit)
+                flagged += flags[span]
+        return flagged
+
+    rows_kernel.__qualname__ = rows_kernel.__name__ = f"_rows_{name}"
+    return njit(parallel=True, **JIT)(rows_kernel)
 
 
-@njit(parallel=True, **JIT)
-def ggx_conductor_rows(wi, wo, ax, ay, correlated, constants, limit, out):
-    """f_r of GGX + Smith + conductor for (M, 3) rows into ``out`` (M, 3); returns flagged rows.
+@dataclass(frozen=True)
+class Precision:
+    """One compiled variant of the fused kernel and the ranges where it is exact.
 
-    Parameters
-    ----------
-    wi, wo : ndarray, shape (M, 3), C-contiguous float64
-    ax, ay : float
-        GGX roughness αx, αy.
-    correlated : bool
-        Height-correlated Smith masking when True, separable when False.
-    constants : tuple of 12 floats
-        From :func:`kernel_constants`.
-    limit : float
-        A row is bad when ``| |w|² - 1 | > limit`` or non-finite (:data:`UNIT_LIMIT`).
-    out : ndarray, shape (M, 3), C-contiguous float64
-
-    Returns
-    -------
-    int
-        Rows where wi or wo is not a finite unit vector or that :func:`deep_grazing`
-        selects; 0 means ``out`` is final.  One count keeps the hot loop to one reduction:
-        the caller tells the two cases apart (:func:`evaluate`).
+    ``rows(wi, wo, ax, ay, correlated, constants, limit, out, flags)`` fills ``out`` (M, 3)
+    from C-contiguous (M, 3) rows of ``dtype`` and returns the number of flagged rows: rows
+    that are not finite unit vectors (within ``limit`` on | |w|² - 1 |) or that
+    :func:`deep_grazing` selects; ``flags[s]`` (int64, one per :data:`SPAN` rows) gets the
+    count of span s.  One count keeps the hot loop to one reduction.
     """
-    rows = wi.shape[0]
-    a, b, o = wi.reshape(-1), wo.reshape(-1), out.reshape(-1)
-    flagged = 0
-    for block in prange((rows + BLOCK - 1) // BLOCK):
-        lo, hi = 3 * block * BLOCK, 3 * min((block + 1) * BLOCK, rows)
-        flagged += _block(a[lo:hi], b[lo:hi], o[lo:hi], ax, ay, correlated, constants, limit)
-    return flagged
+
+    dtype: type
+    nk_min: float
+    nk_max: float
+    hh_min: float
+    z_min: float
+    rows: Callable
+
+
+def _variant(name: str, dtype: type, nk: tuple[float, float], hh_min: float, z_min: float, shared: bool) -> Precision:
+    return Precision(dtype, nk[0], nk[1], hh_min, z_min, _make_kernels(name, dtype, hh_min, z_min, shared))
+
+
+#: float64: n, k in [1e-3, 1e6]; rows with |wi + wo|² < 4e-30 (cos θd < 1e-15) or a
+#: direction within 1e-100 of the horizon go to the general kernel; one shared division.
+FLOAT64 = _variant("float64", np.float64, (1e-3, 1e6), 4e-30, 1e-100, True)
+#: float32: n, k in [0.03, 300]; cos θd < 1e-5 or within 1e-10 of the horizon go to the
+#: general (float64) kernel; two divisions for D G and one per channel.
+FLOAT32 = _variant("float32", np.float32, (0.03, 300.0), 4e-10, 1e-10, False)
+
+
+def precision(dtype: type) -> Precision:
+    """The variant for an output dtype (float64 or float32)."""
+    return FLOAT32 if np.dtype(dtype) == np.float32 else FLOAT64
 
 
 def evaluate(wi: np.ndarray, wo: np.ndarray, ax: float, ay: float, correlated: bool, constants: tuple,
              out: np.ndarray, general_rows: Callable[[np.ndarray, np.ndarray, np.ndarray], None]) -> int:
-    """Fill ``out`` (M, 3) for rows ``wi``, ``wo`` (M, 3); returns the number of bad rows.
+    """Fill ``out`` (M, 3) for rows ``wi``, ``wo`` (M, 3) of out's dtype; returns bad rows.
 
-    Runs :func:`ggx_conductor_rows`; when it flags rows, either some direction is bad
-    (counted with :func:`sim.numerics.first_invalid_direction`, and the caller raises) or the
-    flagged rows are deep-grazing ones, which ``general_rows(wi, wo, out)`` evaluates in
-    chunks of :data:`FALLBACK_ROWS` so the extra memory stays bounded.
+    Runs the variant for ``out.dtype``.  In each span of :data:`SPAN` rows that it flags,
+    either some direction is bad (found with :func:`sim.numerics.first_invalid_direction`;
+    the caller raises) or the flagged rows are deep-grazing ones, which
+    ``general_rows(wi, wo, out)`` (float64) evaluates.
     """
+    variant = precision(out.dtype)
     if not out.flags.c_contiguous:
-        scratch = np.empty(out.shape)
+        scratch = np.empty(out.shape, dtype=out.dtype)
         bad = evaluate(wi, wo, ax, ay, correlated, constants, scratch, general_rows)
         out[...] = scratch
         return bad
-    wi, wo = np.ascontiguousarray(wi), np.ascontiguousarray(wo)
-    if not ggx_conductor_rows(wi, wo, ax, ay, correlated, constants, UNIT_LIMIT, out):
+    wi = np.ascontiguousarray(wi, dtype=variant.dtype)
+    wo = np.ascontiguousarray(wo, dtype=variant.dtype)
+    typed = tuple(variant.dtype(v) for v in constants)
+    flags = np.empty((wi.shape[0] + SPAN - 1) // SPAN, dtype=np.int64)
+    if not variant.rows(wi, wo, variant.dtype(ax), variant.dtype(ay), correlated, typed,
+                        variant.dtype(UNIT_LIMIT), out, flags):
         return 0
-    bad = int(first_invalid_direction(wi, UNIT_TOLERANCE) >= 0) + int(first_invalid_direction(wo, UNIT_TOLERANCE) >= 0)
-    if bad:
-        return bad
-    for start in range(0, wi.shape[0], FALLBACK_ROWS):
-        stop = start + FALLBACK_ROWS
-        rows = start + np.flatnonzero(deep_grazing(wi[start:stop], wo[start:stop]))
-        part = np.empty((rows.size, out.shape[1]))
-        general_rows(wi[rows], wo[rows], part)
-        out[rows] = part
+    with threads_for(0):  # spans are small: waking the thread pool per call costs more
+        for span in np.flatnonzero(flags):
+            part = slice(span * SPAN, (span + 1) * SPAN)
+            if first_invalid_direction(wi[part], UNIT_TOLERANCE) >= 0 or first_invalid_direction(wo[part], UNIT_TOLERANCE) >= 0:
+                return int(flags.sum())
+            rows = span * SPAN + np.flatnonzero(deep_grazing(wi[part], wo[part], variant))
+            values = np.empty((rows.size, out.shape[1]))
+            general_rows(wi[rows].astype(np.float64), wo[rows].astype(np.float64), values)
+            out[rows] = values
     return 0
 
 
-def deep_grazing(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+def deep_grazing(wi: np.ndarray, wo: np.ndarray, variant: Precision = FLOAT64) -> np.ndarray:
     """Mask (M,) of the rows the fused kernel leaves to the general one (module docstring).
 
-    The same floating-point expressions as the kernel, so the two agree row for row.
+    The same floating-point expressions in the same precision as the kernel; a row on which
+    the two disagree lies at a threshold, far inside the range where both are exact.
     """
     h = wi + wo
     hh = h[:, 0] * h[:, 0] + h[:, 1] * h[:, 1] + h[:, 2] * h[:, 2]
     lowest = np.minimum(wi[:, 2], wo[:, 2])
-    return (lowest > 0.0) & ((hh < HH_MIN) | (lowest < Z_MIN))
+    return (lowest > 0.0) & ((hh < variant.dtype(variant.hh_min)) | (lowest < variant.dtype(variant.z_min)))
 
 
 def kernel_constants(fresnel_constants: np.ndarray, scale: np.ndarray, ax: float, ay: float, correlated: bool) -> tuple:
@@ -216,9 +254,10 @@ def kernel_constants(fresnel_constants: np.ndarray, scale: np.ndarray, ax: float
     return e1 + e2 + tuple(2.0 * v for v in nk) + tuple(float(s) * norm for s in scale)
 
 
-def applies(kind_is_ggx_smith: bool, fresnel_is_conductor: bool, n: np.ndarray, k: np.ndarray, channels: int) -> bool:
+def applies(kind_is_ggx_smith: bool, fresnel_is_conductor: bool, n: np.ndarray, k: np.ndarray, channels: int,
+            variant: Precision = FLOAT64) -> bool:
     """True when the fused kernel serves the model (GGX + Smith, conductor, 3 channels, n, k in range)."""
     if not (kind_is_ggx_smith and fresnel_is_conductor and channels == 3):
         return False
     n_k = np.concatenate([np.broadcast_to(n, (3,)), np.broadcast_to(k, (3,))])
-    return bool(np.all((n_k >= NK_MIN) & (n_k <= NK_MAX)))
+    return bool(np.all((n_k >= variant.nk_min) & (n_k <= variant.nk_max)))

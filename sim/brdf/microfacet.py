@@ -250,9 +250,10 @@ class Microfacet(BRDF):
         self._fresnel_constants = self.fresnel.kernel_constants(self.channels)
         self._scale = broadcast_channels(scale_arr, self.channels)
         self.conserves_energy = distribution.mask != MASK_VGROOVE and distribution.kind != BLINN
-        ggx_smith = distribution.kind == GGX and distribution.mask != MASK_VGROOVE
-        self.checks_rows = ggx_conductor.applies(
-            ggx_smith, self.fresnel.kind == CONDUCTOR, self.fresnel.p0, self.fresnel.p1, self.channels)
+        fused = (distribution.kind == GGX and distribution.mask != MASK_VGROOVE, self.fresnel.kind == CONDUCTOR,
+                 self.fresnel.p0, self.fresnel.p1, self.channels)
+        self.checks_rows = ggx_conductor.applies(*fused)
+        self.has_float32_kernel = ggx_conductor.applies(*fused, ggx_conductor.FLOAT32)
         if self.checks_rows:
             self._fused_constants = ggx_conductor.kernel_constants(
                 self._fresnel_constants, self._scale, distribution.px, distribution.py,

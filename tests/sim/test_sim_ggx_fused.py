@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from sim.brdf import Distribution, Microfacet, Mix, Lambertian
 from sim.brdf import ggx_conductor
 from sim.brdf.microfacet import _microfacet_rows
-from sim.errors import DirectionError
+from sim.errors import DirectionError, ParameterError
 from sim.fresnel import Fresnel, conductor
 
 
@@ -164,3 +164,61 @@ def test_kernel_constants_fold_the_normalisation():
     c = ggx_conductor.kernel_constants(np.ones((3, 3)), np.array([1.0, 0.5, 0.25]), 0.5, 0.2, True)
     assert len(c) == 12
     np.testing.assert_allclose(c[9:], np.array([1.0, 0.5, 0.25]) / (np.pi * 0.1) / 4.0)
+
+
+# --- opt-in float32 -------------------------------------------------------------------------
+
+@settings(max_examples=60, deadline=None)
+@given(
+    ax=st.floats(1e-6, 10.0), ratio=st.sampled_from([1.0, 1e-2, 0.5, 4.0]),
+    n=st.lists(st.floats(0.03, 300.0), min_size=3, max_size=3),
+    k=st.lists(st.floats(0.03, 300.0), min_size=3, max_size=3),
+    masking=st.sampled_from(["smith-correlated", "smith-separable"]),
+    seed=st.integers(0, 2**31),
+)
+def test_float32_mode_is_within_1e5_of_float64(ax, ratio, n, k, masking, seed):
+    """The issue's bound: relative error <= 1e-5 against float64 on the same directions."""
+    ay = min(max(ax * ratio, 1e-7), 10.0)
+    model = Microfacet(Distribution("ggx", ax, ay, masking), Fresnel.conductor_nk(n, k), [0.9, 0.5, 1.0])
+    assert model.has_float32_kernel
+    rng = np.random.default_rng(seed)
+    wi = _directions(rng, 2048, grazing=True).astype(np.float32)
+    wo = _directions(rng, 2048).astype(np.float32)
+    wi[:8] = wo[:8] * np.array([-1, -1, 1], dtype=np.float32)  # specular peak, exactly
+    f32 = model.eval(wi, wo, dtype=np.float32)
+    f64 = model.eval(wi, wo)
+    assert f32.dtype == np.float32 and np.all(np.isfinite(f32)) and np.all(f32 >= 0)
+    np.testing.assert_allclose(f32, f64, rtol=1e-5, atol=0)
+
+
+def test_float32_mode_near_the_horizon_uses_the_float64_kernel():
+    model = Microfacet(Distribution("ggx", 0.2, 0.2), Fresnel.metal("Au"))
+    z = np.array([1e-30, 1e-12, 1e-9, 3e-6, 1e-3], dtype=np.float32)
+    wi = np.stack([np.sqrt(1 - z.astype(np.float64) ** 2), np.zeros(5), z], axis=1).astype(np.float32)
+    for wo in (wi * np.array([-1, 1, 1], dtype=np.float32), np.tile(np.float32([0, 0.6, 0.8]), (5, 1))):
+        np.testing.assert_allclose(model.eval(wi, wo, dtype=np.float32), model.eval(wi, wo), rtol=1e-5)
+
+
+def test_float32_output_of_other_models_is_float64_rounded():
+    rng = np.random.default_rng(5)
+    wi, wo = _directions(rng, 70000), _directions(rng, 70000)  # more than one chunk
+    au = Fresnel.metal("Au")
+    for model in (Lambertian([0.5, 0.4, 0.3]), Microfacet(Distribution("beckmann", 0.3, 0.3), au),
+                  Mix([(0.5, Lambertian(0.5)), (0.5, Microfacet(Distribution("ggx", 0.3, 0.3), au))]),
+                  Microfacet(Distribution("ggx", 0.3, 0.3), Fresnel.conductor_nk([0.2, 1.0, 1.0], [1e4, 3.0, 3.0]))):
+        assert not model.has_float32_kernel
+        f32 = model.eval(wi, wo, dtype=np.float32)
+        assert f32.dtype == np.float32
+        np.testing.assert_array_equal(f32, model.eval(wi, wo).astype(np.float32))
+
+
+def test_float32_mode_rejects_bad_rows_and_dtypes():
+    model = Microfacet(Distribution("ggx", 0.3, 0.3), Fresnel.metal("Cu"))
+    rng = np.random.default_rng(6)
+    wi, wo = _directions(rng, 3000).astype(np.float32), _directions(rng, 3000).astype(np.float32)
+    wi[2500] = [0.0, 0.0, np.nan]
+    with pytest.raises(DirectionError, match=r"wi\[2500\]"):
+        model.eval(wi, wo, dtype=np.float32)
+    for dtype in (np.int32, np.float16, "complex128", "nonsense"):
+        with pytest.raises(ParameterError, match="dtype must be float64 or float32"):
+            model.eval(wo, wo, dtype=dtype)
