@@ -2,8 +2,13 @@
 
 Per query: locate the bracketing nodes on every axis (:func:`_axis`), then blend the 2^D
 corners (unrolled for D = 3 and 4 without a mask, by weight doubling otherwise).  Queries
-run in blocks of :data:`BLOCK`: locate all rows of the block axis by axis, gather, then
-scatter the results to their rows, so that a block's scratch stays in L1.
+run in blocks of :data:`BLOCK`: locate all rows of the block axis by axis, then blend and
+write each result to its row, so that a block's scratch stays in L1.
+
+Speed notes (one thread, measured): the hot loops avoid data-dependent branches (the
+nearest node is chosen arithmetically: ``t > 0.5`` is a coin flip that mispredicts half the
+time), index the values as a flat array with unsigned offsets (no negative-index
+wraparound), and scratch is allocated once per chunk of blocks, not per block.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from sim.numerics import JIT, njit, prange
 
 #: Queries per block of the parallel kernel (scratch stays in L1).
 BLOCK = 256
+#: Most chunks of blocks the parallel kernel shares among its threads (one scratch each).
+CHUNKS = 64
 
 
 @njit(inline="always", **JIT)
@@ -23,23 +30,29 @@ def _axis(x, lo, inv_step, n, period, uniform, nodes, o):
     """(i0, i1, t) of grid coordinate x on the axis whose nodes are nodes[o:o+n].
 
     i0, i1 bracket x (i1 = 0 across the seam of a periodic axis) and t is the weight of i1;
-    t = NaN for a NaN x, or an infinite x on a periodic axis.
+    t = NaN for a NaN x, or an infinite x on a periodic axis.  The interior of a uniform
+    axis (periodic or not) takes the O(1) fast path inline; the rest is :func:`_axis_edge`.
     """
-    if uniform and period == 0.0:  # fast path: interior of a uniform clamped axis
-        u = (x - lo) * inv_step
-        if u > 0.0 and u < n - 1.0:
-            i = int(u)
-            if x < nodes[o + i] and i > 0:
-                i -= 1
-            elif x >= nodes[o + i + 1] and i < n - 2:
-                i += 1
-            return i, i + 1, min(max((x - nodes[o + i]) * inv_step, 0.0), 1.0)
+    u = (x - lo) * inv_step
+    if uniform and u >= 0.0 and u < n - 1.0:
+        # no correction of i by the nodes: if rounding put x a hair outside cell i, the
+        # clamped t gives the node value, equal to the neighbour cell's result to rounding
+        i = int(u)
+        return i, i + 1, min(max((x - nodes[o + i]) * inv_step, 0.0), 1.0)
+    return _axis_edge(x, lo, inv_step, n, period, uniform, nodes, o)
+
+
+@njit(**JIT)
+def _axis_edge(x, lo, inv_step, n, period, uniform, nodes, o):
+    """:func:`_axis` outside the uniform interior: NaN, edges, periodic wrap and seam,
+    non-uniform axes (binary search)."""
     if not (x == x) or (period > 0.0 and not math.isfinite(x)):
         return 0, 0, math.nan
     if n == 1:
         return 0, 0, 0.0
     if period > 0.0:
-        x = lo + (x - lo) - period * math.floor((x - lo) / period)
+        if x < lo or x >= lo + period:
+            x = lo + (x - lo) - period * math.floor((x - lo) / period)
         last = nodes[o + n - 1]
         if x >= last:
             return n - 1, 0, min(max((x - last) / (lo + period - last), 0.0), 1.0)
@@ -49,9 +62,9 @@ def _axis(x, lo, inv_step, n, period, uniform, nodes, o):
         return n - 2, n - 1, 1.0
     if uniform:
         i = min(max(int((x - lo) * inv_step), 0), n - 2)
-        if x < nodes[o + i] and i > 0:  # rounding put x one cell too high
+        if x < nodes[o + i] and i > 0:
             i -= 1
-        elif x >= nodes[o + i + 1] and i < n - 2:  # ... or one too low
+        elif x >= nodes[o + i + 1] and i < n - 2:
             i += 1
         return i, i + 1, min(max((x - nodes[o + i]) * inv_step, 0.0), 1.0)
     a, b = 0, n - 1
@@ -75,23 +88,22 @@ def _locate_many(nodes, lo, inv_step, uniform, period, xs, i0, i1, t):
 
 
 @njit(inline="always", **JIT)
-def _locate_block(coords, rows, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
+def _locate_block(coords, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
                   bases, delta, tt):
-    """For rows[:n_rows]: base cell (-1 if a coordinate is NaN), per-axis upper-neighbour
-    offsets delta[d, j] and weights tt[d, j].  Axis-major, so each axis' constants stay in
-    registers."""
+    """For rows start .. start + n_rows: base cell (< 0 if a coordinate is NaN), per-axis
+    upper-neighbour offsets delta[d, j] and weights tt[d, j] (nearest: the nearest node, t = 0).
+    Axis-major, so each axis' constants stay in registers."""
     for j in range(n_rows):
         bases[j] = 0
     for d in range(coords.shape[1]):
         l, s, n, per, uni, o, st = lo[d], inv_step[d], size[d], period[d], uniform[d], offset[d], stride[d]
         for j in range(n_rows):
-            a, b, t = _axis(coords[rows[j], d], l, s, n, per, uni, nodes, o)
+            a, b, t = _axis(coords[start + j, d], l, s, n, per, uni, nodes, o)
             if not (t == t):
                 bases[j] = -(1 << 62)
                 t = 0.0
             if nearest:
-                if t > 0.5:
-                    a = b
+                a += (b - a) * (t > 0.5)  # arithmetic, not a branch: t > 0.5 is a coin flip
                 t = 0.0
             bases[j] += a * st
             delta[d, j] = (b - a) * st
@@ -136,31 +148,85 @@ def _counting_order(keys, n_keys, coords, order, sorted_coords):
 
 
 @njit(inline="always", **JIT)
-def _lerp3(v, b, d0, d1, d2, t0, t1, t2, res, j):
-    """Trilinear blend of the 8 corners of cell b (unrolled fast path, no mask)."""
-    for c in range(v.shape[1]):
-        res[j, c] = _lerp3_value(v, b, d0, d1, d2, t0, t1, t2, c)
+def _u(i):
+    """Index i (known >= 0) as unsigned, so that numba adds no negative-index wraparound."""
+    return np.uint64(i)
 
 
 @njit(inline="always", **JIT)
-def _lerp4(v, b, d0, d1, d2, d3, t0, t1, t2, t3, res, j):
-    """Quadrilinear blend of the 16 corners of cell b (unrolled fast path, no mask)."""
-    s0 = 1.0 - t0
-    for c in range(v.shape[1]):
-        lo = _lerp3_value(v, b, d1, d2, d3, t1, t2, t3, c)
-        hi = _lerp3_value(v, b + d0, d1, d2, d3, t1, t2, t3, c)
-        res[j, c] = s0 * lo + t0 * hi
-
-
-@njit(inline="always", **JIT)
-def _lerp3_value(v, b, d0, d1, d2, t0, t1, t2, c):
-    """Channel c of the trilinear blend at cell b."""
+def _lerp3(v, b, d0, d1, d2, t0, t1, t2):
+    """Trilinear blend of the 8 corners at flat offset b of the flat values v (no mask)."""
     s1, s2 = 1.0 - t1, 1.0 - t2
-    e00 = s2 * v[b, c] + t2 * v[b + d2, c]
-    e01 = s2 * v[b + d1, c] + t2 * v[b + d1 + d2, c]
-    e10 = s2 * v[b + d0, c] + t2 * v[b + d0 + d2, c]
-    e11 = s2 * v[b + d0 + d1, c] + t2 * v[b + d0 + d1 + d2, c]
+    e00 = s2 * v[_u(b)] + t2 * v[_u(b + d2)]
+    e01 = s2 * v[_u(b + d1)] + t2 * v[_u(b + d1 + d2)]
+    e10 = s2 * v[_u(b + d0)] + t2 * v[_u(b + d0 + d2)]
+    e11 = s2 * v[_u(b + d0 + d1)] + t2 * v[_u(b + d0 + d1 + d2)]
     return (1.0 - t0) * (s1 * e00 + t1 * e01) + t0 * (s1 * e10 + t1 * e11)
+
+
+@njit(inline="always", **JIT)
+def _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r):
+    """General blend of row j (any D, optional mask): corner weights and offsets by doubling
+    (2^D products instead of D·2^D), masked corners dropped and the rest renormalized."""
+    channels = values.shape[1]
+    cw[0] = 1.0
+    ci[0] = base
+    for d in range(delta.shape[0]):
+        half = 1 << d
+        t = tt[d, j]
+        step = delta[d, j]
+        for k in range(half):
+            cw[k + half] = cw[k] * t
+            ci[k + half] = ci[k] + step
+            cw[k] *= 1.0 - t
+    for c in range(channels):
+        out[r, c] = 0.0
+    wsum = 0.0
+    for corner in range(1 << delta.shape[0]):
+        w = cw[corner]
+        idx = ci[corner]
+        if w == 0.0 or (has_mask and not mask[idx]):
+            continue
+        wsum += w
+        for c in range(channels):
+            out[r, c] += w * values[idx, c]
+    if has_mask:
+        for c in range(channels):
+            out[r, c] = out[r, c] / wsum if wsum > 0.0 else math.nan
+
+
+@njit(inline="always", **JIT)
+def _blend_block(start, n_rows, order, use_order, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out):
+    """Results of a located block into out (row order[start + j] with ``use_order``)."""
+    ndim, channels = delta.shape[0], values.shape[1]
+    v = values.reshape(-1)
+    o = out.reshape(-1)
+    fast = not has_mask and not nearest and (ndim == 3 or ndim == 4)
+    for j in range(n_rows):
+        r = order[start + j] if use_order else start + j
+        base = bases[j]
+        if base < 0:
+            for c in range(channels):
+                o[r * channels + c] = math.nan
+        elif nearest:
+            ok = (not has_mask) or mask[base]
+            for c in range(channels):
+                o[r * channels + c] = v[base * channels + c] if ok else math.nan
+        elif fast and ndim == 3:
+            b = base * channels
+            d0, d1, d2 = delta[0, j] * channels, delta[1, j] * channels, delta[2, j] * channels
+            for c in range(channels):
+                o[r * channels + c] = _lerp3(v, b + c, d0, d1, d2, tt[0, j], tt[1, j], tt[2, j])
+        elif fast:
+            b = base * channels
+            d0, d1, d2, d3 = (delta[0, j] * channels, delta[1, j] * channels, delta[2, j] * channels,
+                              delta[3, j] * channels)
+            t0, t1, t2, t3 = tt[0, j], tt[1, j], tt[2, j], tt[3, j]
+            for c in range(channels):
+                o[r * channels + c] = ((1.0 - t0) * _lerp3(v, b + c, d1, d2, d3, t1, t2, t3)
+                                       + t0 * _lerp3(v, b + d0 + c, d1, d2, d3, t1, t2, t3))
+        else:
+            _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r)
 
 
 @njit(parallel=True, **JIT)
@@ -169,78 +235,26 @@ def _kernel(coords, order, use_order, values, mask, has_mask, lo, inv_step, size
     """Interpolate rows of coords (M, D) into out (M, C) (module docstring rules).
 
     With ``use_order``, coords are already in visiting order (sorted by cell, so consecutive
-    queries touch nearby memory) and row j's result goes to ``out[order[j]]``.  Each block
-    first locates all its rows, then gathers their corners, then scatters the results.
+    queries touch nearby memory) and row j's result goes to ``out[order[j]]``.  The blocks
+    are shared among at most :data:`CHUNKS` chunks, each with its own scratch: a block is located
+    axis by axis, then blended.
     """
     m_rows, ndim = coords.shape
-    channels = values.shape[1]
-    n_corners = 1 << ndim
     n_blocks = (m_rows + BLOCK - 1) // BLOCK
-    for blk in prange(n_blocks):
-        start = blk * BLOCK
-        stop = min(start + BLOCK, m_rows)
-        rows = np.empty(BLOCK, dtype=np.int64)
-        res = np.empty((BLOCK, channels), dtype=np.float64)
-        cw = np.empty(n_corners, dtype=np.float64)
-        ci = np.empty(n_corners, dtype=np.int64)
+    n_chunks = min(n_blocks, CHUNKS)
+    for chunk in prange(n_chunks):
         bases = np.empty(BLOCK, dtype=np.int64)
         delta = np.empty((ndim, BLOCK), dtype=np.int64)
         tt = np.empty((ndim, BLOCK), dtype=np.float64)
-        for j in range(stop - start):
-            rows[j] = start + j
-        _locate_block(coords, rows, stop - start, lo, inv_step, size, period, uniform, nodes, offset, stride,
-                      nearest, bases, delta, tt)
-        for j in range(stop - start):
-            base = bases[j]
-            if base < 0:
-                for c in range(channels):
-                    res[j, c] = math.nan
-                continue
-            if nearest:
-                ok = (not has_mask) or mask[base]
-                for c in range(channels):
-                    res[j, c] = values[base, c] if ok else math.nan
-                continue
-            if not has_mask and ndim == 3:
-                _lerp3(values, base, delta[0, j], delta[1, j], delta[2, j], tt[0, j], tt[1, j], tt[2, j], res, j)
-                continue
-            if not has_mask and ndim == 4:
-                _lerp4(values, base, delta[0, j], delta[1, j], delta[2, j], delta[3, j],
-                       tt[0, j], tt[1, j], tt[2, j], tt[3, j], res, j)
-                continue
-            for c in range(channels):
-                res[j, c] = 0.0
-            # corner weights and offsets by doubling: 2^D products instead of D·2^D
-            cw[0] = 1.0
-            ci[0] = base
-            for d in range(ndim):
-                half = 1 << d
-                t = tt[d, j]
-                step = delta[d, j]
-                for k in range(half):
-                    cw[k + half] = cw[k] * t
-                    ci[k + half] = ci[k] + step
-                    cw[k] *= 1.0 - t
-            wsum = 0.0
-            for corner in range(n_corners):
-                w = cw[corner]
-                idx = ci[corner]
-                if w == 0.0 or (has_mask and not mask[idx]):
-                    continue
-                wsum += w
-                for c in range(channels):
-                    res[j, c] += w * values[idx, c]
-            if has_mask:
-                if wsum > 0.0:
-                    for c in range(channels):
-                        res[j, c] /= wsum
-                else:
-                    for c in range(channels):
-                        res[j, c] = math.nan
-        for j in range(stop - start):  # scatter back to the callers' row order
-            r = order[start + j] if use_order else start + j
-            for c in range(channels):
-                out[r, c] = res[j, c]
+        cw = np.empty(1 << ndim, dtype=np.float64)
+        ci = np.empty(1 << ndim, dtype=np.int64)
+        for blk in range(chunk * n_blocks // n_chunks, (chunk + 1) * n_blocks // n_chunks):
+            start = blk * BLOCK
+            n_rows = min(BLOCK, m_rows - start)
+            _locate_block(coords, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride,
+                          nearest, bases, delta, tt)
+            _blend_block(start, n_rows, order, use_order, values, mask, has_mask, nearest, bases, delta, tt,
+                         cw, ci, out)
 
 
 #: The same kernel compiled without the parallel machinery, for runs on one numba thread
