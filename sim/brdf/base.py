@@ -127,14 +127,19 @@ def output_dtype(dtype: object) -> type:
 
 
 def _in_float64_chunks(kernel: Callable[[NDArray, NDArray, NDArray], None]) -> Callable:
-    """Wrap a float64 row kernel to fill a float32 output, through a bounded float64 chunk."""
+    """Wrap a float64 row kernel to fill a float32 output, through a bounded float64 chunk.
+
+    Values beyond float32's range (only at extreme grazing angles of sharp lobes) saturate at
+    its largest finite value, so the output stays finite.
+    """
+    largest = np.finfo(np.float32).max
 
     def run(wi: NDArray, wo: NDArray, out: NDArray) -> None:
         for start in range(0, out.shape[0], CHUNK_ROWS):
             stop = min(start + CHUNK_ROWS, out.shape[0])
             part = np.empty((stop - start, out.shape[1]))
             kernel(wi[start:stop], wo[start:stop], part)
-            out[start:stop] = part
+            out[start:stop] = np.minimum(part, largest, out=part)
 
     return run
 
@@ -183,7 +188,7 @@ class BRDF:
         dtype : {np.float64, np.float32}, optional
             Opt-in float32: models with :attr:`has_float32_kernel` then compute in float32
             (within 1e-5 relative of float64 on the same directions, and faster); the others
-            compute in float64 and round the result.
+            compute in float64 and round the result (saturating at float32's largest value).
 
         Returns
         -------

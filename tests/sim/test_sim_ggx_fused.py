@@ -58,17 +58,19 @@ def test_gold_takes_the_fused_path_and_matches_the_textbook_formulas():
         np.testing.assert_allclose(model.eval(wi, wo), ref, rtol=1e-12, atol=0)
 
 
+@st.composite
+def fused_models(draw, nk_range: tuple[float, float]) -> Microfacet:
+    """GGX + Smith + RGB conductor models with roughness, anisotropy and n, k drawn."""
+    ax = draw(st.floats(1e-6, 10.0))
+    ay = min(max(ax * draw(st.sampled_from([1.0, 1e-3, 0.5, 7.0])), 1e-7), 10.0)
+    n, k = (draw(st.lists(st.floats(*nk_range), min_size=3, max_size=3)) for _ in range(2))
+    masking = draw(st.sampled_from(["smith-correlated", "smith-separable"]))
+    return Microfacet(Distribution("ggx", ax, ay, masking), Fresnel.conductor_nk(n, k), [0.9, 0.5, 1.0])
+
+
 @settings(max_examples=60, deadline=None)
-@given(
-    ax=st.floats(1e-6, 10.0), ratio=st.sampled_from([1.0, 1e-3, 0.5, 7.0]),
-    n=st.lists(st.floats(1e-3, 1e4), min_size=3, max_size=3),
-    k=st.lists(st.floats(1e-3, 1e4), min_size=3, max_size=3),
-    masking=st.sampled_from(["smith-correlated", "smith-separable"]),
-    seed=st.integers(0, 2**31),
-)
-def test_fused_equals_general_kernel(ax, ratio, n, k, masking, seed):
-    ay = min(max(ax * ratio, 1e-7), 10.0)
-    model = Microfacet(Distribution("ggx", ax, ay, masking), Fresnel.conductor_nk(n, k), [0.9, 0.5, 1.0])
+@given(model=fused_models((1e-3, 1e4)), seed=st.integers(0, 2**31))
+def test_fused_equals_general_kernel(model, seed):
     assert model.checks_rows
     rng = np.random.default_rng(seed)
     wi, wo = _directions(rng, 512, grazing=True), _directions(rng, 512)
@@ -169,17 +171,9 @@ def test_kernel_constants_fold_the_normalisation():
 # --- opt-in float32 -------------------------------------------------------------------------
 
 @settings(max_examples=60, deadline=None)
-@given(
-    ax=st.floats(1e-6, 10.0), ratio=st.sampled_from([1.0, 1e-2, 0.5, 4.0]),
-    n=st.lists(st.floats(0.03, 300.0), min_size=3, max_size=3),
-    k=st.lists(st.floats(0.03, 300.0), min_size=3, max_size=3),
-    masking=st.sampled_from(["smith-correlated", "smith-separable"]),
-    seed=st.integers(0, 2**31),
-)
-def test_float32_mode_is_within_1e5_of_float64(ax, ratio, n, k, masking, seed):
+@given(model=fused_models((0.03, 300.0)), seed=st.integers(0, 2**31))
+def test_float32_mode_is_within_1e5_of_float64(model, seed):
     """The issue's bound: relative error <= 1e-5 against float64 on the same directions."""
-    ay = min(max(ax * ratio, 1e-7), 10.0)
-    model = Microfacet(Distribution("ggx", ax, ay, masking), Fresnel.conductor_nk(n, k), [0.9, 0.5, 1.0])
     assert model.has_float32_kernel
     rng = np.random.default_rng(seed)
     wi = _directions(rng, 2048, grazing=True).astype(np.float32)
@@ -210,6 +204,15 @@ def test_float32_output_of_other_models_is_float64_rounded():
         f32 = model.eval(wi, wo, dtype=np.float32)
         assert f32.dtype == np.float32
         np.testing.assert_array_equal(f32, model.eval(wi, wo).astype(np.float32))
+
+
+def test_float32_output_saturates_instead_of_overflowing():
+    sharp = Microfacet(Distribution("beckmann", 1e-7, 1e-7), Fresnel.metal("Au"))
+    wi = np.array([[np.sqrt(1 - 1e-60), 0.0, 1e-30]])
+    wo = wi * [-1.0, 1.0, 1.0]
+    assert sharp.eval(wi, wo).max() > 3.5e38  # beyond float32
+    f32 = sharp.eval(wi, wo, dtype=np.float32)
+    assert np.all(np.isfinite(f32)) and np.all(f32 == np.finfo(np.float32).max)
 
 
 def test_float32_mode_rejects_bad_rows_and_dtypes():
