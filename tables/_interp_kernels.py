@@ -26,6 +26,12 @@ CHUNKS = 64
 
 
 @njit(inline="always", **JIT)
+def _u(i):
+    """Index i (known >= 0) as unsigned, so that numba adds no negative-index wraparound."""
+    return np.uint64(i)
+
+
+@njit(inline="always", **JIT)
 def _axis(x, lo, inv_step, n, period, uniform, nodes, o):
     """(i0, i1, t) of grid coordinate x on the axis whose nodes are nodes[o:o+n].
 
@@ -88,26 +94,46 @@ def _locate_many(nodes, lo, inv_step, uniform, period, xs, i0, i1, t):
 
 
 @njit(inline="always", **JIT)
-def _locate_block(coords, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
+def _locate_block(xs, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
                   bases, delta, tt):
-    """For rows start .. start + n_rows: base cell (< 0 if a coordinate is NaN), per-axis
-    upper-neighbour offsets delta[d, j] and weights tt[d, j] (nearest: the nearest node, t = 0).
-    Axis-major, so each axis' constants stay in registers."""
+    """For rows start .. start + n_rows of the axis-major coordinates xs (D, M): base cell
+    (< 0 if a coordinate is NaN), per-axis upper-neighbour offsets delta[d, j] and weights
+    tt[d, j] (nearest: the nearest node, t = 0).
+
+    On a uniform axis a branch-free loop (it vectorizes) handles the interior cells and a
+    second pass gives the few rows outside them (edges, periodic seam, NaN) to :func:`_axis`.
+    """
     for j in range(n_rows):
         bases[j] = 0
-    for d in range(coords.shape[1]):
+    for d in range(xs.shape[0]):
         l, s, n, per, uni, o, st = lo[d], inv_step[d], size[d], period[d], uniform[d], offset[d], stride[d]
+        x_d, delta_d, t_d = xs[d], delta[d], tt[d]
+        if uni:
+            last = n - 1.0
+            for j in range(n_rows):
+                u = (x_d[start + j] - l) * s
+                inside = (u >= 0.0) & (u < last)
+                i = int(u if inside else 0.0)
+                t = min(max((x_d[start + j] - nodes[_u(o + i)]) * s, 0.0), 1.0) if inside else 0.0
+                if nearest:
+                    i += t > 0.5  # arithmetic, not a branch: t > 0.5 is a coin flip
+                    t = 0.0
+                bases[j] += i * st if inside else 0
+                delta_d[j] = st if inside else 0
+                t_d[j] = t
         for j in range(n_rows):
-            a, b, t = _axis(coords[start + j, d], l, s, n, per, uni, nodes, o)
+            if uni and delta_d[j] != 0:
+                continue
+            a, b, t = _axis(x_d[start + j], l, s, n, per, uni, nodes, o)
             if not (t == t):
                 bases[j] = -(1 << 62)
                 t = 0.0
             if nearest:
-                a += (b - a) * (t > 0.5)  # arithmetic, not a branch: t > 0.5 is a coin flip
+                a += (b - a) * (t > 0.5)
                 t = 0.0
             bases[j] += a * st
-            delta[d, j] = (b - a) * st
-            tt[d, j] = t
+            delta_d[j] = (b - a) * st
+            t_d[j] = t
 
 
 @njit(parallel=True, **JIT)
@@ -130,9 +156,10 @@ def _cell_keys(coords, lo, inv_step, size, period, stride, shift, keys):
 
 
 @njit(**JIT)
-def _counting_order(keys, n_keys, coords, order, sorted_coords):
-    """Stable counting sort by key (O(M + n_keys)): ``order[j]`` is the row visited j-th and
-    ``sorted_coords[j] = coords[order[j]]`` (scattered here, so the kernel reads sequentially)."""
+def _counting_order(keys, n_keys, coords, position, sorted_coords):
+    """Stable counting sort by key (O(M + n_keys)): row r is visited ``position[r]``-th and
+    ``sorted_coords[d, position[r]] = coords[r, d]`` (axis-major, so that the kernel reads each
+    axis sequentially and its locate loop vectorizes)."""
     start = np.zeros(n_keys + 1, dtype=np.int64)
     for r in range(keys.shape[0]):
         start[keys[r] + 1] += 1
@@ -141,16 +168,23 @@ def _counting_order(keys, n_keys, coords, order, sorted_coords):
     for r in range(keys.shape[0]):
         k = keys[r]
         j = start[k]
-        order[j] = r
+        position[r] = j
         for d in range(coords.shape[1]):
-            sorted_coords[j, d] = coords[r, d]
+            sorted_coords[d, j] = coords[r, d]
         start[k] = j + 1
 
 
-@njit(inline="always", **JIT)
-def _u(i):
-    """Index i (known >= 0) as unsigned, so that numba adds no negative-index wraparound."""
-    return np.uint64(i)
+@njit(parallel=True, **JIT)
+def _unpermute(visited, position, out):
+    """out[r] = visited[position[r]]: results back from visiting order to query order.
+
+    Reads at random and writes in order, which overlaps far better than writing each result
+    to its row during the blend (measured: 8 ns against 26 ns a query on a 33 MiB table)."""
+    channels = out.shape[1]
+    for r in prange(out.shape[0]):
+        j = position[r]
+        for c in range(channels):
+            out[r, c] = visited[j, c]
 
 
 @njit(inline="always", **JIT)
@@ -196,14 +230,42 @@ def _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r):
 
 
 @njit(inline="always", **JIT)
-def _blend_block(start, n_rows, order, use_order, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out):
-    """Results of a located block into out (row order[start + j] with ``use_order``)."""
+def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
+    """The common case of :func:`_blend_block`: 3 or 4 axes, 3 channels, no mask, linear;
+    rows with a NaN coordinate (base < 0) get NaN."""
+    ndim = delta.shape[0]
+    for j in range(n_rows):
+        r = 3 * (start + j)
+        if bases[j] < 0:
+            o[r] = o[r + 1] = o[r + 2] = math.nan
+            continue
+        b = 3 * bases[j]
+        if ndim == 3:
+            d0, d1, d2, t0, t1, t2 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], tt[0, j], tt[1, j], tt[2, j]
+            o[r] = _lerp3(v, b, d0, d1, d2, t0, t1, t2)
+            o[r + 1] = _lerp3(v, b + 1, d0, d1, d2, t0, t1, t2)
+            o[r + 2] = _lerp3(v, b + 2, d0, d1, d2, t0, t1, t2)
+        else:
+            d0, d1, d2, d3 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], 3 * delta[3, j]
+            t0, t1, t2, t3 = tt[0, j], tt[1, j], tt[2, j], tt[3, j]
+            s0 = 1.0 - t0
+            for c in range(3):
+                o[r + c] = (s0 * _lerp3(v, b + c, d1, d2, d3, t1, t2, t3)
+                            + t0 * _lerp3(v, b + d0 + c, d1, d2, d3, t1, t2, t3))
+
+
+@njit(inline="always", **JIT)
+def _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out):
+    """Results of a located block into rows start .. start + n_rows of out."""
     ndim, channels = delta.shape[0], values.shape[1]
     v = values.reshape(-1)
     o = out.reshape(-1)
     fast = not has_mask and not nearest and (ndim == 3 or ndim == 4)
+    if fast and channels == 3:
+        _blend_rgb(start, n_rows, v, bases, delta, tt, o)
+        return
     for j in range(n_rows):
-        r = order[start + j] if use_order else start + j
+        r = start + j
         base = bases[j]
         if base < 0:
             for c in range(channels):
@@ -229,35 +291,42 @@ def _blend_block(start, n_rows, order, use_order, values, mask, has_mask, neares
             _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r)
 
 
-@njit(parallel=True, **JIT)
-def _kernel(coords, order, use_order, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes,
+@njit(parallel=True, fastmath={"contract"}, **JIT)
+def _kernel(coords, axis_major, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes,
             offset, stride, nearest, out):
-    """Interpolate rows of coords (M, D) into out (M, C) (module docstring rules).
+    """Interpolate the rows of coords into out (M, C) (module docstring rules).
 
-    With ``use_order``, coords are already in visiting order (sorted by cell, so consecutive
-    queries touch nearby memory) and row j's result goes to ``out[order[j]]``.  The blocks
-    are shared among at most :data:`CHUNKS` chunks, each with its own scratch: a block is located
-    axis by axis, then blended.
+    ``coords`` is (M, D), or with ``axis_major`` (D, M) (the layout of the sorted queries).
+    The blocks are shared among at most :data:`CHUNKS` chunks, each with its own scratch: a
+    block is located axis by axis, then blended.  Result rows are in the order of coords.
     """
-    m_rows, ndim = coords.shape
+    m_rows = coords.shape[1] if axis_major else coords.shape[0]
+    ndim = lo.shape[0]
     n_blocks = (m_rows + BLOCK - 1) // BLOCK
     n_chunks = min(n_blocks, CHUNKS)
     for chunk in prange(n_chunks):
         bases = np.empty(BLOCK, dtype=np.int64)
         delta = np.empty((ndim, BLOCK), dtype=np.int64)
         tt = np.empty((ndim, BLOCK), dtype=np.float64)
+        xs = np.empty((ndim, BLOCK), dtype=np.float64)
         cw = np.empty(1 << ndim, dtype=np.float64)
         ci = np.empty(1 << ndim, dtype=np.int64)
         for blk in range(chunk * n_blocks // n_chunks, (chunk + 1) * n_blocks // n_chunks):
             start = blk * BLOCK
             n_rows = min(BLOCK, m_rows - start)
-            _locate_block(coords, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride,
+            if axis_major:
+                src, first = coords, start
+            else:
+                for j in range(n_rows):
+                    for d in range(ndim):
+                        xs[d, j] = coords[start + j, d]
+                src, first = xs, 0
+            _locate_block(src, first, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride,
                           nearest, bases, delta, tt)
-            _blend_block(start, n_rows, order, use_order, values, mask, has_mask, nearest, bases, delta, tt,
-                         cw, ci, out)
+            _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out)
 
 
 #: The same kernel compiled without the parallel machinery, for runs on one numba thread
 #: (about a third faster there).  Not cached: it shares ``_kernel``'s Python function, and
 #: numba's cache index is keyed by that function, not by the compile options.
-_kernel_serial = njit(**dict(JIT, cache=False))(_kernel.py_func)
+_kernel_serial = njit(fastmath={"contract"}, **dict(JIT, cache=False))(_kernel.py_func)

@@ -36,7 +36,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _kernel_serial, _locate_many
+from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _kernel_serial, _locate_many, _unpermute
 from tables.errors import GridError
 from tables.param import Axis
 
@@ -103,16 +103,17 @@ def locate_axis(axis: Axis, x: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np
 SORT_BYTES = 4 << 20
 #: Bytes of table per sorting bucket: small, so that the 2^D corner regions a bucket touches
 #: (one per neighbour along the outer axes) stay in L1/L2 together.
-BUCKET_BYTES = 16 << 10
+BUCKET_BYTES = 64 << 10
 
 
 def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDArray, NDArray] | None:
     """Visiting order of the queries, cell bucket by bucket, and the coordinates in that order.
 
     Random queries on a table larger than the caches are bound by memory latency; visiting
-    them bucket by bucket turns most corner fetches into cache hits; the kernel reads the
-    sorted coordinates sequentially and scatters each result to its row.  Returns None
-    when the table is small or there are few queries (no reordering needed).
+    them bucket by bucket turns most corner fetches into cache hits.  Returns
+    ``(position, visited)``: row r is visited ``position[r]``-th and ``visited`` (D, M) holds
+    the coordinates axis-major in visiting order, which the kernel reads sequentially.
+    Returns None when the table is small or there are few queries (no reordering needed).
     """
     if values.nbytes <= SORT_BYTES or coords.shape[0] < 4 * BLOCK:
         return None
@@ -120,10 +121,10 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDA
     shift = max(0, int(math.log2(max(BUCKET_BYTES // per_cell, 1))))
     keys = np.empty(coords.shape[0], dtype=np.int64)
     _cell_keys(coords, grid.lo, grid.inv_step, grid.size, grid.period, grid.stride, shift, keys)
-    order = np.empty(coords.shape[0], dtype=np.int64)
-    sorted_coords = np.empty_like(coords)
-    _counting_order(keys, (values.shape[0] >> shift) + 1, coords, order, sorted_coords)
-    return order, sorted_coords
+    position = np.empty(coords.shape[0], dtype=np.int64)
+    visited = np.empty((coords.shape[1], coords.shape[0]))
+    _counting_order(keys, (values.shape[0] >> shift) + 1, coords, position, visited)
+    return position, visited
 
 
 def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, coords: NDArray,
@@ -131,7 +132,9 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     """Low-level entry: ``values`` (N_cells, C) C-contiguous float64, ``coords`` (M, D).
 
     ``mask`` is a flat uint8/bool array of N_cells (1 = valid) or None.  Writes ``out``
-    (M, C) if given.  ``method`` is ``"nearest"`` or ``"linear"``.
+    (M, C) if given.  ``method`` is ``"nearest"`` or ``"linear"``.  On a large table the
+    queries are visited in cell order (:func:`query_order`), their results gathered in
+    visiting order and then put back in query order.
     """
     if method not in ("nearest", "linear"):
         raise GridError(f"method must be 'nearest' or 'linear' here; got {method!r}")
@@ -141,13 +144,15 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     has_mask = mask is not None
     m = mask if has_mask else np.ones(1, dtype=np.bool_)
     sorted_ = query_order(grid, values, coords)
-    use_order = sorted_ is not None
-    order = np.zeros(1, dtype=np.int64)
-    if use_order:
-        order, coords = sorted_
     kernel = _kernel_serial if numba.get_num_threads() == 1 else _kernel
-    kernel(coords, order, use_order, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
-            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", out)
+    target, src = out, coords
+    if sorted_ is not None:
+        position, src = sorted_
+        target = np.empty_like(out)
+    kernel(src, sorted_ is not None, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
+           grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", target)
+    if sorted_ is not None:
+        _unpermute(target, position, out)
     return out
 
 
