@@ -21,6 +21,9 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numba  # noqa: E402
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 #: Options for every compiled kernel of the project (see the developers' brief).
 JIT = dict(cache=True, error_model="numpy", nogil=True)
@@ -129,3 +132,29 @@ def first_invalid_direction(w: np.ndarray, tolerance: float) -> int:
         if first[b] >= 0:
             return first[b]
     return -1
+
+
+@intrinsic
+def prefetch(typingctx, address):
+    """``prefetch(address)``: hint the CPU to load the cache line at a byte address.
+
+    Emits LLVM's ``llvm.prefetch`` (read, high temporal locality, data cache): a hint only, it
+    never faults, so the address may lie past an array.  Take it from ``array.ctypes.data +
+    itemsize * i``; an integer, not the array, so that the hot loop holds no reference to
+    count.  For kernels whose loads go to addresses known some iterations ahead but scattered
+    over memory too large for the caches, where the hardware prefetchers, which follow
+    strides, do not help.
+    """
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i8p = ir.IntType(8).as_pointer()
+        pointer = builder.inttoptr(args[0], i8p)
+        i32 = ir.IntType(32)
+        hint = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0")
+        builder.call(hint, [pointer, i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(address), codegen

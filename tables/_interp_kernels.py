@@ -17,7 +17,10 @@ import math
 
 import numpy as np
 
-from sim.numerics import JIT, njit, prange
+from sim.numerics import JIT, njit, prange, prefetch
+
+#: Rows ahead whose corners the blend asks the CPU to fetch (measured best of 4, 8, 16, 32).
+PREFETCH_ROWS = 8
 
 #: Queries per block of the parallel kernel (scratch stays in L1).
 BLOCK = 256
@@ -94,9 +97,9 @@ def _locate_many(nodes, lo, inv_step, uniform, period, xs, i0, i1, t):
 
 
 @njit(inline="always", **JIT)
-def _locate_block(xs, start, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
+def _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
                   bases, delta, tt):
-    """For rows start .. start + n_rows of the axis-major coordinates xs (D, M): base cell
+    """For the first n_rows of the axis-major coordinates xs (D, BLOCK): base cell
     (< 0 if a coordinate is NaN), per-axis upper-neighbour offsets delta[d, j] and weights
     tt[d, j] (nearest: the nearest node, t = 0).
 
@@ -111,10 +114,10 @@ def _locate_block(xs, start, n_rows, lo, inv_step, size, period, uniform, nodes,
         if uni:
             last = n - 1.0
             for j in range(n_rows):
-                u = (x_d[start + j] - l) * s
+                u = (x_d[j] - l) * s
                 inside = (u >= 0.0) & (u < last)
                 i = int(u if inside else 0.0)
-                t = min(max((x_d[start + j] - nodes[_u(o + i)]) * s, 0.0), 1.0) if inside else 0.0
+                t = min(max((x_d[j] - nodes[_u(o + i)]) * s, 0.0), 1.0) if inside else 0.0
                 if nearest:
                     i += t > 0.5  # arithmetic, not a branch: t > 0.5 is a coin flip
                     t = 0.0
@@ -124,7 +127,7 @@ def _locate_block(xs, start, n_rows, lo, inv_step, size, period, uniform, nodes,
         for j in range(n_rows):
             if uni and delta_d[j] != 0:
                 continue
-            a, b, t = _axis(x_d[start + j], l, s, n, per, uni, nodes, o)
+            a, b, t = _axis(x_d[j], l, s, n, per, uni, nodes, o)
             if not (t == t):
                 bases[j] = -(1 << 62)
                 t = 0.0
@@ -147,7 +150,7 @@ def _cell_keys(coords, lo, inv_step, size, period, stride, shift, keys):
         base = 0
         for d in range(ndim):
             u = (coords[r, d] - lo[d]) * inv_step[d]
-            if period[d] > 0.0:
+            if period[d] > 0.0 and not (0.0 <= u < period[d] * inv_step[d]):  # wrap only when needed
                 n_eff = period[d] * inv_step[d]
                 u -= n_eff * math.floor(u / n_eff)
             i = int(min(max(u, 0.0), size[d] - 1.0)) if u == u else 0
@@ -158,8 +161,8 @@ def _cell_keys(coords, lo, inv_step, size, period, stride, shift, keys):
 @njit(**JIT)
 def _counting_order(keys, n_keys, coords, position, sorted_coords):
     """Stable counting sort by key (O(M + n_keys)): row r is visited ``position[r]``-th and
-    ``sorted_coords[d, position[r]] = coords[r, d]`` (axis-major, so that the kernel reads each
-    axis sequentially and its locate loop vectorizes)."""
+    ``sorted_coords[position[r]] = coords[r]`` (rows, not axis-major: one write stream per key
+    instead of D, measured twice as fast)."""
     start = np.zeros(n_keys + 1, dtype=np.int64)
     for r in range(keys.shape[0]):
         start[keys[r] + 1] += 1
@@ -170,7 +173,7 @@ def _counting_order(keys, n_keys, coords, position, sorted_coords):
         j = start[k]
         position[r] = j
         for d in range(coords.shape[1]):
-            sorted_coords[d, j] = coords[r, d]
+            sorted_coords[j, d] = coords[r, d]
         start[k] = j + 1
 
 
@@ -230,16 +233,50 @@ def _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r):
 
 
 @njit(inline="always", **JIT)
+def _prefetch_corners(address, b, d0, d1, d2, ndim):
+    """Ask for the cache lines of the corners of a row at flat offset b (3 channels, byte
+    address of the values' start): both lines a pair of corners adjacent along the last axis
+    may span, on each of the 2^(D-1) other corner offsets (d0, d1, d2: offsets along the
+    axes before the last, d2 unused for D = 3)."""
+    for q in (b, b + d1, b + d0, b + d0 + d1):
+        prefetch(address + 8 * q)
+        prefetch(address + 8 * q + 40)
+        if ndim == 4:
+            prefetch(address + 8 * (q + d2))
+            prefetch(address + 8 * (q + d2) + 40)
+
+
+@njit(inline="always", **JIT)
+def _nearest_rgb(start, n_rows, v, bases, o):
+    """Nearest node values of a located block, 3 channels, no mask (NaN where base < 0)."""
+    address = v.ctypes.data
+    for j in range(n_rows):
+        if j + PREFETCH_ROWS < n_rows:
+            prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0))
+            prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0) + 16)
+        r, b = 3 * (start + j), 3 * bases[j]
+        nan = b < 0
+        o[r] = math.nan if nan else v[_u(b)]
+        o[r + 1] = math.nan if nan else v[_u(b + 1)]
+        o[r + 2] = math.nan if nan else v[_u(b + 2)]
+
+
+@njit(inline="always", **JIT)
 def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
     """The common case of :func:`_blend_block`: 3 or 4 axes, 3 channels, no mask, linear;
     rows with a NaN coordinate (base < 0) get NaN."""
     ndim = delta.shape[0]
+    address = v.ctypes.data
     for j in range(n_rows):
         r = 3 * (start + j)
         if bases[j] < 0:
             o[r] = o[r + 1] = o[r + 2] = math.nan
             continue
         b = 3 * bases[j]
+        ahead = j + PREFETCH_ROWS
+        if ahead < n_rows and bases[ahead] >= 0:
+            _prefetch_corners(address, 3 * bases[ahead], 3 * delta[0, ahead], 3 * delta[1, ahead],
+                              3 * delta[min(2, ndim - 2), ahead], ndim)
         if ndim == 3:
             d0, d1, d2, t0, t1, t2 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], tt[0, j], tt[1, j], tt[2, j]
             o[r] = _lerp3(v, b, d0, d1, d2, t0, t1, t2)
@@ -260,6 +297,9 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, t
     ndim, channels = delta.shape[0], values.shape[1]
     v = values.reshape(-1)
     o = out.reshape(-1)
+    if not has_mask and channels == 3 and nearest:
+        _nearest_rgb(start, n_rows, v, bases, o)
+        return
     fast = not has_mask and not nearest and (ndim == 3 or ndim == 4)
     if fast and channels == 3:
         _blend_rgb(start, n_rows, v, bases, delta, tt, o)
@@ -291,17 +331,39 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, t
             _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r)
 
 
-@njit(parallel=True, fastmath={"contract"}, **JIT)
-def _kernel(coords, axis_major, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes,
-            offset, stride, nearest, out):
-    """Interpolate the rows of coords into out (M, C) (module docstring rules).
+@njit(inline="always", **JIT)
+def _axis_major(flat_coords, start, n_rows, xs):
+    """xs[d, j] = coordinate d of row start + j (rows of D = xs.shape[0] values in flat_coords).
 
-    ``coords`` is (M, D), or with ``axis_major`` (D, M) (the layout of the sorted queries).
+    Written out for D = 3 and 4, so that the loop vectorizes (with shuffles)."""
+    ndim = xs.shape[0]
+    if ndim == 3:
+        x0, x1, x2 = xs[0], xs[1], xs[2]
+        for j in range(n_rows):
+            r = 3 * (start + j)
+            x0[j], x1[j], x2[j] = flat_coords[_u(r)], flat_coords[_u(r + 1)], flat_coords[_u(r + 2)]
+    elif ndim == 4:
+        x0, x1, x2, x3 = xs[0], xs[1], xs[2], xs[3]
+        for j in range(n_rows):
+            r = 4 * (start + j)
+            x0[j], x1[j] = flat_coords[_u(r)], flat_coords[_u(r + 1)]
+            x2[j], x3[j] = flat_coords[_u(r + 2)], flat_coords[_u(r + 3)]
+    else:
+        for d in range(ndim):
+            x_d = xs[d]
+            for j in range(n_rows):
+                x_d[j] = flat_coords[_u((start + j) * ndim + d)]
+
+
+@njit(parallel=True, fastmath={"contract"}, **JIT)
+def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest, out):
+    """Interpolate the rows of coords (M, D) into out (M, C) (module docstring rules).
+
     The blocks are shared among at most :data:`CHUNKS` chunks, each with its own scratch: a
-    block is located axis by axis, then blended.  Result rows are in the order of coords.
+    block is copied axis-major, located axis by axis, then blended.
     """
-    m_rows = coords.shape[1] if axis_major else coords.shape[0]
-    ndim = lo.shape[0]
+    m_rows, ndim = coords.shape
+    flat_coords = coords.reshape(-1)
     n_blocks = (m_rows + BLOCK - 1) // BLOCK
     n_chunks = min(n_blocks, CHUNKS)
     for chunk in prange(n_chunks):
@@ -314,15 +376,9 @@ def _kernel(coords, axis_major, values, mask, has_mask, lo, inv_step, size, peri
         for blk in range(chunk * n_blocks // n_chunks, (chunk + 1) * n_blocks // n_chunks):
             start = blk * BLOCK
             n_rows = min(BLOCK, m_rows - start)
-            if axis_major:
-                src, first = coords, start
-            else:
-                for j in range(n_rows):
-                    for d in range(ndim):
-                        xs[d, j] = coords[start + j, d]
-                src, first = xs, 0
-            _locate_block(src, first, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride,
-                          nearest, bases, delta, tt)
+            _axis_major(flat_coords, start, n_rows, xs)
+            _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
+                          bases, delta, tt)
             _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out)
 
 

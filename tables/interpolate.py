@@ -111,8 +111,8 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDA
 
     Random queries on a table larger than the caches are bound by memory latency; visiting
     them bucket by bucket turns most corner fetches into cache hits.  Returns
-    ``(position, visited)``: row r is visited ``position[r]``-th and ``visited`` (D, M) holds
-    the coordinates axis-major in visiting order, which the kernel reads sequentially.
+    ``(position, visited)``: row r is visited ``position[r]``-th and ``visited`` (M, D) holds
+    the coordinates in visiting order, which the kernel reads sequentially.
     Returns None when the table is small or there are few queries (no reordering needed).
     """
     if values.nbytes <= SORT_BYTES or coords.shape[0] < 4 * BLOCK:
@@ -122,7 +122,7 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDA
     keys = np.empty(coords.shape[0], dtype=np.int64)
     _cell_keys(coords, grid.lo, grid.inv_step, grid.size, grid.period, grid.stride, shift, keys)
     position = np.empty(coords.shape[0], dtype=np.int64)
-    visited = np.empty((coords.shape[1], coords.shape[0]))
+    visited = np.empty_like(coords)
     _counting_order(keys, (values.shape[0] >> shift) + 1, coords, position, visited)
     return position, visited
 
@@ -149,7 +149,7 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     if sorted_ is not None:
         position, src = sorted_
         target = np.empty_like(out)
-    kernel(src, sorted_ is not None, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
+    kernel(src, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", target)
     if sorted_ is not None:
         _unpermute(target, position, out)
