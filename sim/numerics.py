@@ -138,12 +138,14 @@ def first_invalid_direction(w: np.ndarray, tolerance: float) -> int:
 def prefetch(typingctx, address):
     """``prefetch(address)``: hint the CPU to load the cache line at a byte address.
 
-    Emits LLVM's ``llvm.prefetch`` (read, high temporal locality, data cache): a hint only, it
-    never faults, so the address may lie past an array.  Take it from ``array.ctypes.data +
-    itemsize * i``; an integer, not the array, so that the hot loop holds no reference to
-    count.  For kernels whose loads go to addresses known some iterations ahead but scattered
-    over memory too large for the caches, where the hardware prefetchers, which follow
-    strides, do not help.
+    Emits LLVM's ``llvm.prefetch`` with read access and locality 2 (into L2 and the outer
+    caches; ``prefetcht1`` on x86).  Measured on the 4-D table blend: 60 ns a query, against
+    100 ns with locality 3 (into L1), as L2 keeps more misses in flight.  A hint only, it
+    never faults, so the address may lie past an array.  Take it from
+    ``array.ctypes.data + itemsize * i``: an integer, not the array, so that the hot loop
+    holds no reference to count (passing arrays to inlined helpers cost two NRT calls a row).
+    For loads whose addresses are known some iterations ahead but scattered over memory too
+    large for the caches, where the hardware prefetchers, which follow strides, do not help.
     """
     if not isinstance(address, types.Integer):
         return None
@@ -154,7 +156,7 @@ def prefetch(typingctx, address):
         i32 = ir.IntType(32)
         hint = cgutils.get_or_insert_function(
             builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0")
-        builder.call(hint, [pointer, i32(0), i32(3), i32(1)])
+        builder.call(hint, [pointer, i32(0), i32(2), i32(1)])
         return context.get_dummy_value()
 
     return types.void(address), codegen

@@ -19,8 +19,9 @@ import numpy as np
 
 from sim.numerics import JIT, njit, prange, prefetch
 
-#: Rows ahead whose corners the blend asks the CPU to fetch (measured best of 4, 8, 16, 32).
-PREFETCH_ROWS = 8
+#: Rows ahead whose corners the blend asks the CPU to fetch into L2 (measured: 4, 8, 16 and 32
+#: within noise of each other on 3 axes; 16 best on 4 axes).
+PREFETCH_ROWS = 16
 
 #: Queries per block of the parallel kernel (scratch stays in L1).
 BLOCK = 256
