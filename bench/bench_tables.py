@@ -10,8 +10,10 @@ Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
 2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
    GGX gold BRDF (smooth data, as measured tables are), and the compression ratio.
 
-Query throughput is measured in CPU time of the one thread (robust on a shared machine);
-store figures are wall time.  Ratios within one run are the most robust figure.
+Query throughput is measured in CPU time of the one thread (robust on a shared machine), best
+of 5 runs for ours and of 3 for RGI; store figures are wall time.  Ratios within one run are
+the most robust figure: on these shared machines RGI itself has measured anywhere from 0.57 to
+0.9 Mq/s (3-D) and 0.24 to 0.44 Mq/s (4-D) from one run to the next.
 """
 
 from __future__ import annotations
@@ -61,12 +63,12 @@ def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
     ours = {}
     for method in ("nearest", "linear"):
         interpolate_flat(grid, flat, None, q[:1000], method)  # compile / warm up
-        ours[method] = n / best_of(lambda: interpolate_flat(grid, flat, None, q, method, out)) / 1e6
+        ours[method] = n / best_of(lambda: interpolate_flat(grid, flat, None, q, method, out), repeat=5) / 1e6
     set_threads(prev)
     rgi = {}
     for method in ("nearest", "linear"):
         interp = RegularGridInterpolator([a.nodes for a in param.axes], values, method=method)
-        rgi[method] = n / best_of(lambda: interp(q), repeat=1) / 1e6
+        rgi[method] = n / best_of(lambda: interp(q), repeat=3) / 1e6
         ref = interp(q[:20000])
         mine = interpolate_flat(grid, flat, None, q[:20000], method)
         if method == "linear":

@@ -2,13 +2,23 @@
 
 Per query: locate the bracketing nodes on every axis (:func:`_axis`), then blend the 2^D
 corners (unrolled for D = 3 and 4 without a mask, by weight doubling otherwise).  Queries
-run in blocks of :data:`BLOCK`: locate all rows of the block axis by axis, then blend and
-write each result to its row, so that a block's scratch stays in L1.
+run in blocks of :data:`BLOCK`: copy the block axis-major, locate it axis by axis, then
+blend and write the block's results to the block's rows, so that its scratch stays in L1.
+On a large table :func:`tables.interpolate.query_order` first sorts the queries by cell
+bucket (:func:`_cell_keys`, :func:`_counting_order`); the kernel then runs on them in that
+order and :func:`_unpermute` puts each result back in its row.
 
-Speed notes (one thread, measured): the hot loops avoid data-dependent branches (the
-nearest node is chosen arithmetically: ``t > 0.5`` is a coin flip that mispredicts half the
-time), index the values as a flat array with unsigned offsets (no negative-index
-wraparound), and scratch is allocated once per chunk of blocks, not per block.
+Speed notes (one thread, measured; figures in the README):
+
+* The locate loop of a uniform axis is branch-free and vectorizes; rows outside its interior
+  (edges, the periodic seam, NaN) take a second, scalar pass.  The nearest node is chosen
+  arithmetically (``t > 0.5`` is a coin flip that mispredicts half the time).
+* Hot loops pass no arrays to inlined helpers (numba counts a reference for each: two NRT
+  calls a row) and index flat arrays with unsigned offsets (no negative-index wraparound).
+* The blend prefetches the corners of the row :data:`PREFETCH_ROWS` ahead into L2.
+* Results go out in visiting order; writing each to its own row during the blend costs
+  several times more than the separate gather of :func:`_unpermute`.
+* Scratch is allocated once per chunk of blocks, not per block.
 """
 
 from __future__ import annotations
