@@ -5,8 +5,8 @@ corners (unrolled for D = 3 and 4 without a mask, by weight doubling otherwise).
 run in blocks of :data:`BLOCK`: copy the block axis-major, locate it axis by axis, then
 blend and write the block's results to the block's rows, so that its scratch stays in L1.
 On a large table :func:`tables.interpolate.query_order` first sorts the queries by cell
-bucket (:func:`_cell_keys`, :func:`_counting_order`); the kernel then runs on them in that
-order and :func:`_unpermute` puts each result back in its row.
+bucket (:mod:`tables._order_kernels`); the kernel then runs on them in that order and
+:func:`tables._order_kernels.unpermute` puts each result back in its row.
 
 Speed notes (one thread, measured; figures in the README):
 
@@ -17,7 +17,7 @@ Speed notes (one thread, measured; figures in the README):
   calls a row) and index flat arrays with unsigned offsets (no negative-index wraparound).
 * The blend prefetches the corners of the row :data:`PREFETCH_ROWS` ahead into L2.
 * Results go out in visiting order; writing each to its own row during the blend costs
-  several times more than the separate gather of :func:`_unpermute`.
+  several times more than the separate gather of :func:`tables._order_kernels.unpermute`.
 * Scratch is allocated once per chunk of blocks, not per block.
 """
 
@@ -148,57 +148,6 @@ def _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset
             bases[j] += a * st
             delta_d[j] = (b - a) * st
             t_d[j] = t
-
-
-@njit(parallel=True, **JIT)
-def _cell_keys(coords, lo, inv_step, size, period, stride, shift, keys):
-    """keys[r] ≈ (base cell of row r) >> shift, from the uniform-step estimate of each index.
-
-    Only used to order the queries, so an approximate cell (non-uniform axes, NaN) is fine.
-    """
-    m_rows, ndim = coords.shape
-    for r in prange(m_rows):
-        base = 0
-        for d in range(ndim):
-            u = (coords[r, d] - lo[d]) * inv_step[d]
-            if period[d] > 0.0 and not (0.0 <= u < period[d] * inv_step[d]):  # wrap only when needed
-                n_eff = period[d] * inv_step[d]
-                u -= n_eff * math.floor(u / n_eff)
-            i = int(min(max(u, 0.0), size[d] - 1.0)) if u == u else 0
-            base += i * stride[d]
-        keys[r] = base >> shift
-
-
-@njit(**JIT)
-def _counting_order(keys, n_keys, coords, position, sorted_coords):
-    """Stable counting sort by key (O(M + n_keys)): row r is visited ``position[r]``-th and
-    ``sorted_coords[position[r]] = coords[r]`` (rows, not axis-major: one write stream per key
-    instead of D, measured twice as fast)."""
-    start = np.zeros(n_keys + 1, dtype=np.int64)
-    for r in range(keys.shape[0]):
-        start[keys[r] + 1] += 1
-    for k in range(n_keys):
-        start[k + 1] += start[k]
-    for r in range(keys.shape[0]):
-        k = keys[r]
-        j = start[k]
-        position[r] = j
-        for d in range(coords.shape[1]):
-            sorted_coords[j, d] = coords[r, d]
-        start[k] = j + 1
-
-
-@njit(parallel=True, **JIT)
-def _unpermute(visited, position, out):
-    """out[r] = visited[position[r]]: results back from visiting order to query order.
-
-    Reads at random and writes in order, which overlaps far better than writing each result
-    to its row during the blend (measured: 8 ns against 26 ns a query on a 33 MiB table)."""
-    channels = out.shape[1]
-    for r in prange(out.shape[0]):
-        j = position[r]
-        for c in range(channels):
-            out[r, c] = visited[j, c]
 
 
 @njit(inline="always", **JIT)

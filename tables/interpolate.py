@@ -36,7 +36,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tables._interp_kernels import BLOCK, _cell_keys, _counting_order, _kernel, _kernel_serial, _locate_many, _unpermute
+from tables._interp_kernels import BLOCK, _kernel, _kernel_serial, _locate_many
+from tables._order_kernels import cell_keys, counting_order, unpermute
 from tables.errors import GridError
 from tables.param import Axis
 
@@ -120,10 +121,10 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDA
     per_cell = values.shape[1] * values.itemsize
     shift = max(0, int(math.log2(max(BUCKET_BYTES // per_cell, 1))))
     keys = np.empty(coords.shape[0], dtype=np.int64)
-    _cell_keys(coords, grid.lo, grid.inv_step, grid.size, grid.period, grid.stride, shift, keys)
+    cell_keys(coords, grid.lo, grid.inv_step, grid.size, grid.period, grid.stride, shift, keys)
     position = np.empty(coords.shape[0], dtype=np.int64)
     visited = np.empty_like(coords)
-    _counting_order(keys, (values.shape[0] >> shift) + 1, coords, position, visited)
+    counting_order(keys, (values.shape[0] >> shift) + 1, coords, position, visited)
     return position, visited
 
 
@@ -152,7 +153,7 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     kernel(src, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
            grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", target)
     if sorted_ is not None:
-        _unpermute(target, position, out)
+        unpermute(target, position, out)
     return out
 
 
