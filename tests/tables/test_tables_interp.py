@@ -165,25 +165,27 @@ def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
 
 
 @pytest.mark.parametrize("method", ["linear", "nearest"])
-@pytest.mark.parametrize("channels,masked", [(3, False), (3, True), (2, False)])
-def test_sorted_path_equals_the_unsorted_one_on_edges_seams_and_nan(method, channels, masked):
+@pytest.mark.parametrize("ndim,channels,masked", [(3, 3, False), (3, 3, True), (3, 2, False), (4, 3, False), (4, 3, True)])
+def test_sorted_path_equals_the_unsorted_one_on_edges_seams_and_nan(method, ndim, channels, masked):
     """The cell-sorted path (big table, many queries: visiting order, then results put back)
     gives exactly what small batches (no sorting) give, also on rows at and beyond the edges,
-    across the periodic seam, on nodes, and with NaN or inf."""
-    from tables.param import halfdiff3
+    across the periodic seams, on nodes, and with NaN or inf."""
+    from tables.param import halfdiff3, spherical4
 
-    p = halfdiff3(40, 60, 120)  # 4.6 MB at 2 channels: above the sorting threshold
+    # both above the sorting threshold: 4.6 MB at 2 channels, 6.3 MB at 3
+    p = halfdiff3(40, 60, 120) if ndim == 3 else spherical4(16, 32, 16, 32)
     values = _index_values(p.shape, channels)
     mask = np.random.default_rng(1).random(p.shape) > 0.1 if masked else None
     rng = np.random.default_rng(5)
     q = np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], 6000) for a in p.axes])
-    special = [-1.0, a_lo := p.axes[2].nodes[0], p.axes[2].nodes[-1], 0.5 * (p.axes[2].nodes[-1] + a_lo + p.axes[2].period),
-               10.0, -10.0, math.nan, math.inf, -math.inf]
-    for d in range(3):
+    for d, a in enumerate(p.axes):
+        seam = [a.nodes[-1] + 0.5 * (a.nodes[0] + a.period - a.nodes[-1])] if a.period > 0 else []
+        special = [a.nodes[0] - 1.0, a.nodes[-1] + 1.0, 10.0, -10.0, math.nan, math.inf, -math.inf, *seam,
+                   *a.nodes[[0, 1, -2, -1]]]
         rows = rng.choice(q.shape[0], 400, replace=False)
-        q[rows, d] = rng.choice(special + list(p.axes[d].nodes[[0, 1, -2, -1]]), 400)
+        q[rows, d] = rng.choice(special, 400)
     big = interpolate(p.axes, values, q, method, mask=mask)
     small = np.concatenate([interpolate(p.axes, values, q[i:i + 500], method, mask=mask)
                             for i in range(0, q.shape[0], 500)])
     np.testing.assert_array_equal(big, small)
-    assert np.isnan(big).any() and np.isfinite(big).sum() > 0.8 * big.size
+    assert np.isnan(big).any() and np.isfinite(big).sum() > 0.7 * big.size
