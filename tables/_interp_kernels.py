@@ -73,6 +73,8 @@ def _axis_edge(x, lo, inv_step, n, period, uniform, nodes, o):
     if period > 0.0:
         if x < lo or x >= lo + period:
             x = lo + (x - lo) - period * math.floor((x - lo) / period)
+            # for |x| >> period the rounding of the wrap may land a hair outside the period
+            x = min(max(x, lo), lo + period)
         last = nodes[o + n - 1]
         if x >= last:
             return n - 1, 0, min(max((x - last) / (lo + period - last), 0.0), 1.0)
@@ -94,7 +96,7 @@ def _axis_edge(x, lo, inv_step, n, period, uniform, nodes, o):
             a = m
         else:
             b = m
-    return a, a + 1, (x - nodes[o + a]) / (nodes[o + a + 1] - nodes[o + a])
+    return a, a + 1, min(max((x - nodes[o + a]) / (nodes[o + a + 1] - nodes[o + a]), 0.0), 1.0)
 
 
 @njit(**JIT)
@@ -214,8 +216,8 @@ def _nearest_rgb(start, n_rows, v, bases, o):
         if j + PREFETCH_ROWS < n_rows:
             prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0))
             prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0) + 16)
-        r, b = 3 * (start + j), 3 * bases[j]
-        nan = b < 0
+        nan = bases[j] < 0  # tested before scaling: 3 * -(1 << 62) would wrap to positive
+        r, b = 3 * (start + j), 3 * max(bases[j], 0)
         o[r] = math.nan if nan else v[_u(b)]
         o[r + 1] = math.nan if nan else v[_u(b + 1)]
         o[r + 2] = math.nan if nan else v[_u(b + 2)]

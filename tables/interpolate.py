@@ -142,6 +142,11 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
     coords = np.ascontiguousarray(coords, dtype=np.float64)
     if out is None:
         out = np.empty((coords.shape[0], values.shape[1]), dtype=np.float64)
+    elif out.shape != (coords.shape[0], values.shape[1]):
+        raise GridError(f"out must have shape {(coords.shape[0], values.shape[1])}; got {out.shape}")
+    elif not out.flags.c_contiguous:  # the kernels write rows of a C-contiguous array
+        out[...] = interpolate_flat(grid, values, mask, coords, method)
+        return out
     has_mask = mask is not None
     m = mask if has_mask else np.ones(1, dtype=np.bool_)
     sorted_ = query_order(grid, values, coords)

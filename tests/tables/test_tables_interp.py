@@ -189,3 +189,33 @@ def test_sorted_path_equals_the_unsorted_one_on_edges_seams_and_nan(method, ndim
                             for i in range(0, q.shape[0], 500)])
     np.testing.assert_array_equal(big, small)
     assert np.isnan(big).any() and np.isfinite(big).sum() > 0.7 * big.size
+
+
+def test_huge_coordinates_on_an_uneven_periodic_axis_stay_within_the_values():
+    """The wrap of |x| >> period may round a hair outside the period: the weight is clamped,
+    so the result is a convex combination of node values, never an extrapolation."""
+    a = Axis("a", np.array([0.0, 0.3, 1.0]), period=1.5)
+    got = interpolate((a,), np.array([0.0, 1.0, 2.0]), [[-1e300], [1e300], [1e17], [-1e17], [1e16], [-7.25]])
+    assert np.all((got >= 0.0) & (got <= 2.0))
+
+
+@pytest.mark.parametrize("rows", [300, 5000])  # below and above the sorting threshold
+def test_out_may_be_a_strided_or_fortran_array(rows):
+    from tables.interpolate import interpolate_flat, pack_axes
+    from tables.param import halfdiff3
+
+    p = halfdiff3(30, 60, 120)
+    values = np.ascontiguousarray(_index_values(p.shape, 3).reshape(-1, 3))
+    rng = np.random.default_rng(2)
+    q = np.column_stack([rng.uniform(ax.nodes[0], ax.nodes[-1], rows) for ax in p.axes])
+    grid = pack_axes(p.axes)
+    ref = interpolate_flat(grid, values, None, q)
+    wide = np.zeros((rows, 5))
+    interpolate_flat(grid, values, None, q, out=wide[:, 1:4])
+    fortran = np.asfortranarray(np.zeros((rows, 3)))
+    interpolate_flat(grid, values, None, q, out=fortran)
+    np.testing.assert_array_equal(wide[:, 1:4], ref)
+    np.testing.assert_array_equal(fortran, ref)
+    assert not wide[:, 0].any() and not wide[:, 4].any()
+    with pytest.raises(GridError, match="out must have shape"):
+        interpolate_flat(grid, values, None, q, out=np.zeros((rows, 2)))
