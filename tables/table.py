@@ -211,6 +211,9 @@ class Table(BRDF):
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
+        if up.all() and out.flags.c_contiguous:  # the common case: no masked copies
+            self._lookup_rows(self.param.coords(wi, wo), self.method, out)
+            return
         out[:] = 0.0
         if not np.any(up):
             return
