@@ -150,15 +150,15 @@ def _rotate_about_y(w: Array, angle: Array) -> Array:
 
 
 @njit(inline="always", **JIT)
-def _polar(x: float, y: float, z: float) -> tuple[float, float]:
-    """(θ, φ) of a vector, φ in [0, 2π) and 0 where undefined (signed zeros folded)."""
-    theta = math.atan2(math.sqrt(x * x + y * y), z)
-    phi = math.atan2(y + 0.0, x + 0.0) % TWO_PI
-    return theta, (0.0 if phi >= TWO_PI else phi)
+def _azimuth(x: float, y: float) -> float:
+    """φ of (x, y) in [0, 2π), 0 where undefined (signed zeros folded)."""
+    phi = math.atan2(y + 0.0, x + 0.0)  # in [-π, π]; not % 2π, which calls fmod (same result)
+    phi = phi + TWO_PI if phi < 0.0 else phi
+    return 0.0 if phi >= TWO_PI else phi
 
 
 @njit(parallel=True, **JIT)
-def _half_diff_rows(wi, wo, out):
+def _half_diff_rows(wi, wo, azimuth_h, out):
     for r in prange(wi.shape[0]):
         ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
         hx, hy, hz = ix + wo[r, 0], iy + wo[r, 1], iz + wo[r, 2]
@@ -167,25 +167,26 @@ def _half_diff_rows(wi, wo, out):
             hx, hy, hz = hx / norm, hy / norm, hz / norm
         else:
             hx, hy, hz = 0.0, 0.0, 1.0
-        theta_h, phi_h = _polar(hx, hy, hz)
         rho = math.sqrt(hx * hx + hy * hy)  # = sin θh; cos θh = hz (h is a unit vector)
         c, s = (hx / rho, hy / rho) if rho > 0.0 else (1.0, 0.0)  # cos φh, sin φh
         x1, y1 = c * ix + s * iy, -s * ix + c * iy  # R_z(-φh) wi
         dx, dz = hz * x1 - rho * iz, rho * x1 + hz * iz  # R_y(-θh)
-        theta_d, phi_d = _polar(dx, y1, dz)
-        out[r, 0] = theta_h
-        out[r, 1] = phi_h
-        out[r, 2] = theta_d
-        out[r, 3] = phi_d
+        out[r, 0] = math.atan2(rho, hz)
+        out[r, 1] = _azimuth(hx, hy) if azimuth_h else 0.0
+        out[r, 2] = math.atan2(math.sqrt(dx * dx + y1 * y1), dz)
+        out[r, 3] = _azimuth(dx, y1)
 
 
-def to_half_diff(wi: ArrayLike, wo: ArrayLike) -> tuple[Array, Array, Array, Array]:
+def to_half_diff(wi: ArrayLike, wo: ArrayLike, azimuth_h: bool = True) -> tuple[Array, Array, Array, Array]:
     """Rusinkiewicz (1998) half/difference angles of direction pairs.
 
     Parameters
     ----------
     wi, wo : array_like, shape (..., 3)
         Unit directions toward the light and the detector; leading axes broadcast.
+    azimuth_h : bool
+        False skips φh (returned as zeros; one ``atan2`` less a pair), for isotropic
+        parameterizations that drop it.
 
     Returns
     -------
@@ -206,7 +207,7 @@ def to_half_diff(wi: ArrayLike, wo: ArrayLike) -> tuple[Array, Array, Array, Arr
     rows_o = np.ascontiguousarray(wo).reshape(-1, 3)
     out = np.empty((rows_i.shape[0], 4))
     with threads_for(out.shape[0]):
-        _half_diff_rows(rows_i, rows_o, out)
+        _half_diff_rows(rows_i, rows_o, bool(azimuth_h), out)
     return tuple(out[:, k].reshape(lead) for k in range(4))
 
 

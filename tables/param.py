@@ -214,7 +214,7 @@ class HalfDiff3(Parameterization):
     isotropic = True
 
     def _physical(self, wi, wo):
-        th, _, td, pd = to_half_diff(wi, wo)
+        th, _, td, pd = to_half_diff(wi, wo, azimuth_h=False)
         return th, td, np.mod(pd, math.pi)
 
     def _directions(self, th, td, pd):

@@ -172,3 +172,16 @@ def test_azimuth_is_zero_on_the_z_axis_whatever_the_sign_of_zero():
     for w in ([-0.0, 0.0, 1.0], [0.0, -0.0, 1.0], [-0.0, -0.0, 1.0], [-0.0, -0.0, -1.0]):
         theta, phi = cartesian_to_spherical(w)
         assert phi == 0.0, (w, phi)
+
+
+def test_half_diff_without_the_half_azimuth_gives_the_same_other_angles():
+    """``azimuth_h=False`` (for isotropic tables) returns φh = 0 and bit-identical θh, θd, φd."""
+    rng = np.random.default_rng(11)
+    wi, wo = rng.normal(size=(500, 3)), rng.normal(size=(500, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    full = to_half_diff(wi, wo)
+    iso = to_half_diff(wi, wo, azimuth_h=False)
+    assert np.all(iso[1] == 0.0) and np.any(full[1] != 0.0)
+    for k in (0, 2, 3):
+        np.testing.assert_array_equal(iso[k], full[k])
