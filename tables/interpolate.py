@@ -100,11 +100,21 @@ def locate_axis(axis: Axis, x: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np
     return i0, i1, t
 
 
-#: Tables larger than this (bytes) get their queries sorted by cell first.
+#: Tables larger than this (bytes) get their queries sorted by cell first, unless the kernel
+#: takes a path that prefetches (:func:`prefetches`).
 SORT_BYTES = 4 << 20
 #: Bytes of table per sorting bucket: small, so that the 2^D corner regions a bucket touches
 #: (one per neighbour along the outer axes) stay in L1/L2 together.
 BUCKET_BYTES = 64 << 10
+
+
+def prefetches(ndim: int, channels: int, masked: bool, method: str) -> bool:
+    """True when the kernel's path prefetches each query's corners: 3 channels, no mask, and
+    nearest, or linear on 3 or 4 axes.  There random queries need no sorting: measured on
+    one thread, linear took 33 ns a query unsorted against 46 sorted on a 33 MiB table, and
+    78 against 94 on a 375 MiB one (nearest: 26-32 against 45-49, 31-41 against 81-85).
+    Other paths still gain from sorting (31 channels: 181 ns sorted, 405 unsorted)."""
+    return channels == 3 and not masked and (method == "nearest" or ndim in (3, 4))
 
 
 def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDArray, NDArray] | None:
@@ -149,7 +159,7 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
         return out
     has_mask = mask is not None
     m = mask if has_mask else np.ones(1, dtype=np.bool_)
-    sorted_ = query_order(grid, values, coords)
+    sorted_ = None if prefetches(coords.shape[1], values.shape[1], has_mask, method) else query_order(grid, values, coords)
     kernel = _kernel_serial if numba.get_num_threads() == 1 else _kernel
     target, src = out, coords
     if sorted_ is not None:

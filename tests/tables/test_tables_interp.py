@@ -146,12 +146,13 @@ def test_locate_axis_and_errors():
 
 
 def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
-    """Big tables take the cell-sorted path; one thread takes the serial compile."""
+    """Big tables take the cell-sorted path (2 channels: no prefetching path); one thread
+    takes the serial compile."""
     from tables.interpolate import set_threads
     from tables.param import halfdiff3
 
-    p = halfdiff3(30, 60, 120)  # 5.2 MB of values: above the sorting threshold
-    values = _index_values(p.shape, 3)
+    p = halfdiff3(40, 60, 120)  # 4.6 MB of values: above the sorting threshold
+    values = _index_values(p.shape, 2)
     rng = np.random.default_rng(4)
     q = np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], 5000) for a in p.axes])
     ref = RegularGridInterpolator([a.nodes for a in p.axes], values)(q)
@@ -167,9 +168,10 @@ def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
 @pytest.mark.parametrize("method", ["linear", "nearest"])
 @pytest.mark.parametrize("ndim,channels,masked", [(3, 3, False), (3, 3, True), (3, 2, False), (4, 3, False), (4, 3, True)])
 def test_sorted_path_equals_the_unsorted_one_on_edges_seams_and_nan(method, ndim, channels, masked):
-    """The cell-sorted path (big table, many queries: visiting order, then results put back)
-    gives exactly what small batches (no sorting) give, also on rows at and beyond the edges,
-    across the periodic seams, on nodes, and with NaN or inf."""
+    """Big batches on a big table (sorted by cell, then results put back, where the kernel
+    does not prefetch: masks, 2 channels) give exactly what small batches (never sorted)
+    give, also on rows at and beyond the edges, across the periodic seams, on nodes, and
+    with NaN or inf."""
     from tables.param import halfdiff3, spherical4
 
     # both above the sorting threshold: 4.6 MB at 2 channels, 6.3 MB at 3
