@@ -4,8 +4,10 @@ Per query: locate the bracketing nodes on every axis (:func:`_axis`), then blend
 corners (unrolled for D = 3 and 4 without a mask, by weight doubling otherwise).  Queries
 run in blocks of :data:`BLOCK`: copy the block axis-major, locate it axis by axis, then
 blend and write the block's results to the block's rows, so that its scratch stays in L1.
-On a large table :func:`tables.interpolate.query_order` first sorts the queries by cell
-bucket (:mod:`tables._order_kernels`); the kernel then runs on them in that order and
+The blend prefetches each query's corners some rows ahead (up to 8 channels, nearest or
+3-4 axes), which makes random queries on tables far larger than the caches cheap.  For the
+other cases :func:`tables.interpolate.query_order` first sorts the queries of a large table
+by cell bucket (:mod:`tables._order_kernels`); the kernel runs on them in that order and
 :func:`tables._order_kernels.unpermute` puts each result back in its row.
 
 Speed notes (one thread, measured; figures in the README):
@@ -15,9 +17,11 @@ Speed notes (one thread, measured; figures in the README):
   arithmetically (``t > 0.5`` is a coin flip that mispredicts half the time).
 * Hot loops pass no arrays to inlined helpers (numba counts a reference for each: two NRT
   calls a row) and index flat arrays with unsigned offsets (no negative-index wraparound).
-* The blend prefetches the corners of the row :data:`PREFETCH_ROWS` ahead into L2.
-* Results go out in visiting order; writing each to its own row during the blend costs
-  several times more than the separate gather of :func:`tables._order_kernels.unpermute`.
+* The blend prefetches the corners of the row :data:`PREFETCH_ROWS` ahead into L2; with
+  that, queries in random order beat sorted ones (sorting costs 12-20 ns a query).
+* Sorted results go out in visiting order; writing each to its own row during the blend
+  costs several times more than the separate gather of
+  :func:`tables._order_kernels.unpermute`.
 * Scratch is allocated once per chunk of blocks, not per block.
 """
 
@@ -164,48 +168,20 @@ def _lerp3(v, b, d0, d1, d2, t0, t1, t2):
 
 
 @njit(inline="always", **JIT)
-def _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r):
-    """General blend of row j (any D, optional mask): corner weights and offsets by doubling
-    (2^D products instead of D·2^D), masked corners dropped and the rest renormalized."""
-    channels = values.shape[1]
-    cw[0] = 1.0
-    ci[0] = base
-    for d in range(delta.shape[0]):
-        half = 1 << d
-        t = tt[d, j]
-        step = delta[d, j]
-        for k in range(half):
-            cw[k + half] = cw[k] * t
-            ci[k + half] = ci[k] + step
-            cw[k] *= 1.0 - t
-    for c in range(channels):
-        out[r, c] = 0.0
-    wsum = 0.0
-    for corner in range(1 << delta.shape[0]):
-        w = cw[corner]
-        idx = ci[corner]
-        if w == 0.0 or (has_mask and not mask[idx]):
-            continue
-        wsum += w
-        for c in range(channels):
-            out[r, c] += w * values[idx, c]
-    if has_mask:
-        for c in range(channels):
-            out[r, c] = out[r, c] / wsum if wsum > 0.0 else math.nan
+def _prefetch_corners(address, row_bytes, node, d0, d1, d2, span, ndim):
+    """Ask for the cache lines of the 2^D corners of a cell on 3 or 4 axes.
 
-
-@njit(inline="always", **JIT)
-def _prefetch_corners(address, b, d0, d1, d2, ndim):
-    """Ask for the cache lines of the corners of a row at flat offset b (3 channels, byte
-    address of the values' start): both lines a pair of corners adjacent along the last axis
-    may span, on each of the 2^(D-1) other corner offsets (d0, d1, d2: offsets along the
-    axes before the last, d2 unused for D = 3)."""
-    for q in (b, b + d1, b + d0, b + d0 + d1):
-        prefetch(address + 8 * q)
-        prefetch(address + 8 * q + 40)
+    ``address``: byte address of the values; ``row_bytes``: bytes of one node's channels;
+    ``node``: the cell's base node; d0, d1 (and d2 for D = 4): node offsets along the axes
+    before the last.  Corners adjacent along the last axis are adjacent in memory, so each
+    of the 2^(D-1) pairs is asked for at its first byte and at ``span`` bytes on (its last).
+    """
+    for q in (node, node + d1, node + d0, node + d0 + d1):
+        prefetch(address + row_bytes * q)
+        prefetch(address + row_bytes * q + span)
         if ndim == 4:
-            prefetch(address + 8 * (q + d2))
-            prefetch(address + 8 * (q + d2) + 40)
+            prefetch(address + row_bytes * (q + d2))
+            prefetch(address + row_bytes * (q + d2) + span)
 
 
 @njit(inline="always", **JIT)
@@ -237,8 +213,8 @@ def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
         b = 3 * bases[j]
         ahead = j + PREFETCH_ROWS
         if ahead < n_rows and bases[ahead] >= 0:
-            _prefetch_corners(address, 3 * bases[ahead], 3 * delta[0, ahead], 3 * delta[1, ahead],
-                              3 * delta[min(2, ndim - 2), ahead], ndim)
+            _prefetch_corners(address, 24, bases[ahead], delta[0, ahead], delta[1, ahead],
+                              delta[min(2, ndim - 2), ahead], 24 * delta[ndim - 1, ahead] + 23, ndim)
         if ndim == 3:
             d0, d1, d2, t0, t1, t2 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], tt[0, j], tt[1, j], tt[2, j]
             o[r] = _lerp3(v, b, d0, d1, d2, t0, t1, t2)
@@ -254,43 +230,68 @@ def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
 
 
 @njit(inline="always", **JIT)
-def _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out):
-    """Results of a located block into rows start .. start + n_rows of out."""
+def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, cw, ci, out):
+    """Results of a located block into rows start .. start + n_rows of out.
+
+    3 channels without a mask take :func:`_nearest_rgb` / :func:`_blend_rgb`.  Otherwise
+    each row's corner weights and offsets are built by doubling (2^D products instead of
+    D·2^D), masked corners are dropped and the rest renormalized (NaN without support).
+    With ``random_order`` (queries not sorted by cell) the corners of the row
+    :data:`PREFETCH_ROWS` ahead are prefetched (nearest, or 3 and 4 axes; complete for
+    up to 8 channels).
+    """
     ndim, channels = delta.shape[0], values.shape[1]
     v = values.reshape(-1)
     o = out.reshape(-1)
     if not has_mask and channels == 3 and nearest:
         _nearest_rgb(start, n_rows, v, bases, o)
         return
-    fast = not has_mask and not nearest and (ndim == 3 or ndim == 4)
-    if fast and channels == 3:
+    if not has_mask and channels == 3 and (ndim == 3 or ndim == 4):
         _blend_rgb(start, n_rows, v, bases, delta, tt, o)
         return
+    address, row_bytes = v.ctypes.data, channels * v.itemsize
     for j in range(n_rows):
-        r = start + j
+        ahead = j + PREFETCH_ROWS
+        if random_order and ahead < n_rows and bases[ahead] >= 0:
+            node = bases[ahead]
+            if nearest:
+                prefetch(address + row_bytes * node)
+                prefetch(address + row_bytes * node + row_bytes - 1)
+            elif ndim == 3 or ndim == 4:
+                _prefetch_corners(address, row_bytes, node, delta[0, ahead], delta[1, ahead],
+                                  delta[min(2, ndim - 2), ahead],
+                                  row_bytes * delta[ndim - 1, ahead] + row_bytes - 1, ndim)
+        r = (start + j) * channels
         base = bases[j]
-        if base < 0:
+        if base < 0 or (nearest and has_mask and not mask[base]):
             for c in range(channels):
-                o[r * channels + c] = math.nan
-        elif nearest:
-            ok = (not has_mask) or mask[base]
+                o[r + c] = math.nan
+            continue
+        if nearest:
             for c in range(channels):
-                o[r * channels + c] = v[base * channels + c] if ok else math.nan
-        elif fast and ndim == 3:
-            b = base * channels
-            d0, d1, d2 = delta[0, j] * channels, delta[1, j] * channels, delta[2, j] * channels
+                o[_u(r + c)] = v[_u(base * channels + c)]
+            continue
+        cw[0] = 1.0
+        ci[0] = base
+        for d in range(ndim):
+            half, t, step = 1 << d, tt[d, j], delta[d, j]
+            for k in range(half):
+                cw[k + half] = cw[k] * t
+                ci[k + half] = ci[k] + step
+                cw[k] *= 1.0 - t
+        for c in range(channels):
+            o[r + c] = 0.0
+        wsum = 0.0
+        for corner in range(1 << ndim):
+            w, node = cw[corner], ci[corner]
+            if w == 0.0 or (has_mask and not mask[node]):
+                continue
+            wsum += w
             for c in range(channels):
-                o[r * channels + c] = _lerp3(v, b + c, d0, d1, d2, tt[0, j], tt[1, j], tt[2, j])
-        elif fast:
-            b = base * channels
-            d0, d1, d2, d3 = (delta[0, j] * channels, delta[1, j] * channels, delta[2, j] * channels,
-                              delta[3, j] * channels)
-            t0, t1, t2, t3 = tt[0, j], tt[1, j], tt[2, j], tt[3, j]
+                o[_u(r + c)] += w * v[_u(node * channels + c)]
+        if has_mask:
             for c in range(channels):
-                o[r * channels + c] = ((1.0 - t0) * _lerp3(v, b + c, d1, d2, d3, t1, t2, t3)
-                                       + t0 * _lerp3(v, b + d0 + c, d1, d2, d3, t1, t2, t3))
-        else:
-            _masked_blend(values, mask, has_mask, base, j, delta, tt, cw, ci, out, r)
+                o[r + c] = o[r + c] / wsum if wsum > 0.0 else math.nan
 
 
 @njit(inline="always", **JIT)
@@ -318,7 +319,8 @@ def _axis_major(flat_coords, start, n_rows, xs):
 
 
 @njit(parallel=True, fastmath={"contract"}, **JIT)
-def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest, out):
+def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
+            random_order, out):
     """Interpolate the rows of coords (M, D) into out (M, C) (module docstring rules).
 
     The blocks are shared among at most :data:`CHUNKS` chunks, each with its own scratch: a
@@ -341,7 +343,8 @@ def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform,
             _axis_major(flat_coords, start, n_rows, xs)
             _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
                           bases, delta, tt)
-            _blend_block(start, n_rows, values, mask, has_mask, nearest, bases, delta, tt, cw, ci, out)
+            _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, cw, ci,
+                         out)
 
 
 #: The same kernel compiled without the parallel machinery, for runs on one numba thread

@@ -108,13 +108,14 @@ SORT_BYTES = 4 << 20
 BUCKET_BYTES = 64 << 10
 
 
-def prefetches(ndim: int, channels: int, masked: bool, method: str) -> bool:
-    """True when the kernel's path prefetches each query's corners: 3 channels, no mask, and
-    nearest, or linear on 3 or 4 axes.  There random queries need no sorting: measured on
-    one thread, linear took 33 ns a query unsorted against 46 sorted on a 33 MiB table, and
-    78 against 94 on a 375 MiB one (nearest: 26-32 against 45-49, 31-41 against 81-85).
-    Other paths still gain from sorting (31 channels: 181 ns sorted, 405 unsorted)."""
-    return channels == 3 and not masked and (method == "nearest" or ndim in (3, 4))
+def prefetches(ndim: int, channels: int, method: str) -> bool:
+    """True when the kernel prefetches all of each query's corners: up to 8 channels, and
+    nearest or linear on 3 or 4 axes.  There random queries need no sorting: measured on one
+    thread, 3 channels, linear took 33 ns a query unsorted against 46 sorted on a 33 MiB
+    table, and 78 against 94 on a 375 MiB one (nearest: 26-32 against 45-49, 31-41 against
+    81-85).  With more channels a corner spans more cache lines than it prefetches, and
+    sorting still wins (31 channels: 181 ns sorted, 405 unsorted)."""
+    return channels <= 8 and (method == "nearest" or ndim in (3, 4))
 
 
 def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDArray, NDArray] | None:
@@ -159,14 +160,14 @@ def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, co
         return out
     has_mask = mask is not None
     m = mask if has_mask else np.ones(1, dtype=np.bool_)
-    sorted_ = None if prefetches(coords.shape[1], values.shape[1], has_mask, method) else query_order(grid, values, coords)
+    sorted_ = None if prefetches(coords.shape[1], values.shape[1], method) else query_order(grid, values, coords)
     kernel = _kernel_serial if numba.get_num_threads() == 1 else _kernel
     target, src = out, coords
     if sorted_ is not None:
         position, src = sorted_
         target = np.empty_like(out)
     kernel(src, values, m, has_mask, grid.lo, grid.inv_step, grid.size, grid.period,
-           grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", target)
+           grid.uniform, grid.nodes, grid.offset, grid.stride, method == "nearest", sorted_ is None, target)
     if sorted_ is not None:
         unpermute(target, position, out)
     return out

@@ -146,13 +146,13 @@ def test_locate_axis_and_errors():
 
 
 def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
-    """Big tables take the cell-sorted path (2 channels: no prefetching path); one thread
-    takes the serial compile."""
+    """Big tables take the cell-sorted path where the kernel does not prefetch (9 channels);
+    one thread takes the serial compile."""
     from tables.interpolate import set_threads
     from tables.param import halfdiff3
 
-    p = halfdiff3(40, 60, 120)  # 4.6 MB of values: above the sorting threshold
-    values = _index_values(p.shape, 2)
+    p = halfdiff3(30, 40, 60)  # 5.2 MB of values: above the sorting threshold
+    values = _index_values(p.shape, 9)
     rng = np.random.default_rng(4)
     q = np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], 5000) for a in p.axes])
     ref = RegularGridInterpolator([a.nodes for a in p.axes], values)(q)
@@ -166,16 +166,19 @@ def test_one_thread_kernel_and_sorted_visiting_order_agree_with_scipy():
 
 
 @pytest.mark.parametrize("method", ["linear", "nearest"])
-@pytest.mark.parametrize("ndim,channels,masked", [(3, 3, False), (3, 3, True), (3, 2, False), (4, 3, False), (4, 3, True)])
-def test_sorted_path_equals_the_unsorted_one_on_edges_seams_and_nan(method, ndim, channels, masked):
-    """Big batches on a big table (sorted by cell, then results put back, where the kernel
-    does not prefetch: masks, 2 channels) give exactly what small batches (never sorted)
-    give, also on rows at and beyond the edges, across the periodic seams, on nodes, and
-    with NaN or inf."""
+@pytest.mark.parametrize("ndim,channels,masked", [(3, 3, False), (3, 3, True), (3, 9, False), (3, 9, True),
+                                                   (4, 3, False), (4, 3, True)])
+def test_big_batches_equal_small_ones_on_edges_seams_and_nan(method, ndim, channels, masked):
+    """Big batches on a big table (sorted by cell and results put back where the kernel does
+    not prefetch, here 9 channels; in random order with prefetching otherwise) give exactly
+    what small batches (never sorted) give, also on rows at and beyond the edges, across the
+    periodic seams, on nodes, and with NaN or inf."""
+    from tables.interpolate import prefetches
     from tables.param import halfdiff3, spherical4
 
-    # both above the sorting threshold: 4.6 MB at 2 channels, 6.3 MB at 3
-    p = halfdiff3(40, 60, 120) if ndim == 3 else spherical4(16, 32, 16, 32)
+    assert prefetches(ndim, channels, method) == (channels <= 8)  # both paths are exercised
+    # all above the sorting threshold: 5.2 MB at 9 channels, 6.3 MB at 3 on 4 axes
+    p = (halfdiff3(30, 40, 60) if channels > 3 else halfdiff3(40, 60, 120)) if ndim == 3 else spherical4(16, 32, 16, 32)
     values = _index_values(p.shape, channels)
     mask = np.random.default_rng(1).random(p.shape) > 0.1 if masked else None
     rng = np.random.default_rng(5)
