@@ -5,7 +5,8 @@ Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
 1. Mqueries/s for N (default 1e6) random in-range grid-coordinate queries on a 90x90x180x3
    (halfdiff3, the MERL layout) and a 45x90x45x90x3 (spherical4) table: ours (numba kernel,
    nearest and linear) against ``scipy.interpolate.RegularGridInterpolator`` on the same
-   nodes and points, and the ratio.  Ours runs on one thread (``--threads``) unless asked.
+   nodes and points, and the ratio; ours linear again with 5 % of the cells masked.  Ours
+   runs on one thread (``--threads``) unless asked.
    Also the full ``Table.eval`` pipeline from directions (half/diff mapping included).
 2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
    GGX gold BRDF (smooth data, as measured tables are), and the compression ratio.
@@ -76,6 +77,12 @@ def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
     for method in ("nearest", "linear"):
         print(f"  {method:8s} ours {ours[method]:7.2f} Mq/s ({threads} thread, CPU time)   "
               f"scipy RGI {rgi[method]:6.3f} Mq/s   ratio {ours[method] / rgi[method]:6.1f}x")
+    blind = rng.random(flat.shape[0]) > 0.05  # a measured table: 5 % of cells blind
+    prev = set_threads(threads)
+    interpolate_flat(grid, flat, blind, q[:1000], "linear")
+    masked = n / best_of(lambda: interpolate_flat(grid, flat, blind, q, "linear", out), repeat=5) / 1e6
+    set_threads(prev)
+    print(f"  linear with 5 % of cells masked: ours {masked:7.2f} Mq/s ({threads} thread, CPU time)")
     table = tables.Table(param, values)
     wi, wo = param.directions(q[: n // 4])
     ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)

@@ -238,7 +238,7 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
     D·2^D), masked corners are dropped and the rest renormalized (NaN without support).
     With ``random_order`` (queries not sorted by cell) the corners of the row
     :data:`PREFETCH_ROWS` ahead are prefetched (nearest, or 3 and 4 axes; complete for
-    up to 8 channels).
+    up to 8 channels), with their mask bytes.
     """
     ndim, channels = delta.shape[0], values.shape[1]
     v = values.reshape(-1)
@@ -249,7 +249,7 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
     if not has_mask and channels == 3 and (ndim == 3 or ndim == 4):
         _blend_rgb(start, n_rows, v, bases, delta, tt, o)
         return
-    address, row_bytes = v.ctypes.data, channels * v.itemsize
+    address, row_bytes, mask_address = v.ctypes.data, channels * v.itemsize, mask.ctypes.data
     for j in range(n_rows):
         ahead = j + PREFETCH_ROWS
         if random_order and ahead < n_rows and bases[ahead] >= 0:
@@ -258,9 +258,10 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
                 prefetch(address + row_bytes * node)
                 prefetch(address + row_bytes * node + row_bytes - 1)
             elif ndim == 3 or ndim == 4:
-                _prefetch_corners(address, row_bytes, node, delta[0, ahead], delta[1, ahead],
-                                  delta[min(2, ndim - 2), ahead],
-                                  row_bytes * delta[ndim - 1, ahead] + row_bytes - 1, ndim)
+                d0, d1, d2, last = delta[0, ahead], delta[1, ahead], delta[min(2, ndim - 2), ahead], delta[ndim - 1, ahead]
+                _prefetch_corners(address, row_bytes, node, d0, d1, d2, row_bytes * last + row_bytes - 1, ndim)
+                if has_mask:
+                    _prefetch_corners(mask_address, 1, node, d0, d1, d2, last, ndim)
         r = (start + j) * channels
         base = bases[j]
         if base < 0 or (nearest and has_mask and not mask[base]):
