@@ -185,21 +185,6 @@ def _prefetch_corners(address, row_bytes, node, d0, d1, d2, span, ndim):
 
 
 @njit(inline="always", **JIT)
-def _nearest_rgb(start, n_rows, v, bases, o):
-    """Nearest node values of a located block, 3 channels, no mask (NaN where base < 0)."""
-    address = v.ctypes.data
-    for j in range(n_rows):
-        if j + PREFETCH_ROWS < n_rows:
-            prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0))
-            prefetch(address + 24 * max(bases[j + PREFETCH_ROWS], 0) + 16)
-        nan = bases[j] < 0  # tested before scaling: 3 * -(1 << 62) would wrap to positive
-        r, b = 3 * (start + j), 3 * max(bases[j], 0)
-        o[r] = math.nan if nan else v[_u(b)]
-        o[r + 1] = math.nan if nan else v[_u(b + 1)]
-        o[r + 2] = math.nan if nan else v[_u(b + 2)]
-
-
-@njit(inline="always", **JIT)
 def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
     """The common case of :func:`_blend_block`: 3 or 4 axes, 3 channels, no mask, linear;
     rows with a NaN coordinate (base < 0) get NaN."""
@@ -233,9 +218,10 @@ def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
 def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, cw, ci, out):
     """Results of a located block into rows start .. start + n_rows of out.
 
-    3 channels without a mask take :func:`_nearest_rgb` / :func:`_blend_rgb`.  Otherwise
-    each row's corner weights and offsets are built by doubling (2^D products instead of
-    D·2^D), masked corners are dropped and the rest renormalized (NaN without support).
+    Linear with 3 channels, no mask, on 3 or 4 axes takes :func:`_blend_rgb`.  Otherwise
+    nearest copies the node's values (NaN where it is masked), and linear builds each row's
+    corner weights and offsets by doubling (2^D products instead of D·2^D), drops masked
+    corners and renormalizes the rest (NaN without support).
     With ``random_order`` (queries not sorted by cell) the corners of the row
     :data:`PREFETCH_ROWS` ahead are prefetched (nearest, or 3 and 4 axes; complete for
     up to 8 channels), with their mask bytes.
@@ -243,10 +229,7 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
     ndim, channels = delta.shape[0], values.shape[1]
     v = values.reshape(-1)
     o = out.reshape(-1)
-    if not has_mask and channels == 3 and nearest:
-        _nearest_rgb(start, n_rows, v, bases, o)
-        return
-    if not has_mask and channels == 3 and (ndim == 3 or ndim == 4):
+    if not has_mask and channels == 3 and not nearest and (ndim == 3 or ndim == 4):
         _blend_rgb(start, n_rows, v, bases, delta, tt, o)
         return
     address, row_bytes, mask_address = v.ctypes.data, channels * v.itemsize, mask.ctypes.data

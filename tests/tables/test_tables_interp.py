@@ -41,12 +41,13 @@ def grids(draw):
 
 
 @settings(max_examples=60, deadline=None)
-@given(grids())
-def test_linear_and_nearest_equal_scipy_rgi(grid):
+@given(grids(), st.sampled_from([1, 2, 3, 5]))
+def test_linear_and_nearest_equal_scipy_rgi(grid, channels):
+    """On random grids, with 3 channels too (the kernel's RGB fast path)."""
     axes, seed = grid
     rng = np.random.default_rng(seed)
     shape = tuple(a.size for a in axes)
-    values = _index_values(shape)
+    values = _index_values(shape, channels)
     q = np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], 200) for a in axes])
     q[:5] = np.array([a.nodes[rng.integers(a.size)] for a in axes])  # exactly on nodes
     for method in ("linear", "nearest"):
