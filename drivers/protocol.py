@@ -202,7 +202,12 @@ def _looks_checksummed(body: bytes) -> bool:
 
 
 def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
-    """Validate the frame shell and return its tokens and whether it had a checksum."""
+    """Validate the frame shell and return its tokens and whether it had a checksum.
+
+    The body (between the start character and the checksum or terminator) must be tokens
+    separated by single spaces: a leading or trailing space, or two in a row, is refused,
+    so that a stray space can neither hide a checksum nor shift a token.
+    """
     if not isinstance(line, bytes):
         if not isinstance(line, (bytearray, memoryview)):
             raise ProtocolError(f"a frame is bytes, not {type(line).__name__}")
@@ -228,7 +233,19 @@ def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
         raise ProtocolError(f"non-ASCII byte in frame {body[:40]!r}") from None
     if not text.isprintable():
         raise ProtocolError(f"control character in frame {body[:40]!r}")
-    return text.split(), checksum
+    tokens = text.split(" ")
+    if "" in tokens:  # an empty body, or a space at either end or next to another one
+        raise ProtocolError(f"{_spacing_problem(text)} in frame {body[:40]!r}")
+    return tokens, checksum
+
+
+def _spacing_problem(text: str) -> str:
+    """Name what breaks the single-space token grammar of a frame body."""
+    if not text:
+        return "empty body"
+    if text[0] == " ":
+        return "leading space"
+    return "trailing space" if text[-1] == " " else "doubled space"
 
 
 #: Valid 1-2 digit decimal tokens -> value (so "7" and "07" both read 7).

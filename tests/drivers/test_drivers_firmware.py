@@ -94,3 +94,14 @@ def test_bad_driver_arguments_are_refused_before_sending():
         MotionController("loop://", address=0)
     with pytest.raises(DriverError):
         Detector("loop://", timeout=0)
+
+
+@pytest.mark.parametrize(
+    "line", [b"/1 0 7 get pos \r\n", b"/ 1 0 7 get pos\r\n", b"/1 0 7  get pos\r\n", b"/1 0 7 get pos :36\r\n"]
+)
+def test_badly_spaced_requests_get_no_reply(firmwares, line):
+    """A stray space makes a line malformed: ignored like any line that is not a request."""
+    motion = firmwares[1]
+    assert motion.handle(line) is None
+    assert decode_reply(motion.handle(b"/1 0 7 get pos\r\n")).msg_id == 7
+    assert decode_reply(motion.handle(b"/1 0 7 get pos:56\r\n")).checksum

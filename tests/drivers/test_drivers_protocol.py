@@ -216,3 +216,34 @@ def test_float_lists_round_trip(values):
 def test_parse_floats_rejects(bad):
     with pytest.raises(ProtocolError):
         parse_floats(bad)
+
+
+def _with_checksum(start: bytes, body: bytes) -> bytes:
+    """``start + body`` with the body's correct LRC appended (so only the spacing is wrong)."""
+    return b"%s%s:%02X" % (start, body, lrc(body))
+
+
+SPACING = {
+    "trailing space": (b"1 0 7 get pos ", b"01 0 07 OK IDLE -- 0 "),
+    "leading space": (b" 1 0 7 get pos", b" 01 0 07 OK IDLE -- 0"),
+    "doubled space": (b"1 0 7  get pos", b"01 0 07 OK  IDLE -- 0"),
+}
+
+
+@pytest.mark.parametrize("checksum", [False, True], ids=["plain", "checksummed"])
+@pytest.mark.parametrize("direction", ["request", "reply"])
+@pytest.mark.parametrize("problem", sorted(SPACING))
+def test_badly_spaced_frames_are_refused(problem, direction, checksum):
+    body = SPACING[problem][direction == "reply"]
+    start, decode = (b"/", decode_request) if direction == "request" else (b"@", decode_reply)
+    line = _with_checksum(start, body) if checksum else start + body
+    for terminated in (line, line + b"\r\n"):
+        with pytest.raises(ProtocolError, match=problem):
+            decode(terminated)
+    assert decode(start + b" ".join(body.split())) is not None  # single spaces: a valid frame
+
+
+@pytest.mark.parametrize("line", [b"/1 0 7 get pos:57 ", b"/1 0 7 get pos :36", b"@01 0 07 OK IDLE --:00 "])
+def test_a_space_around_the_checksum_never_turns_it_off(line):
+    with pytest.raises(ProtocolError):
+        decode_request(line) if line[:1] == b"/" else decode_reply(line)
