@@ -25,6 +25,7 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError
+from tables.h5safe import guarded, json_attr, open_read
 from tables.lazy import LazyGrid
 from tables.param import Parameterization, from_description
 from tables.table import Table
@@ -84,18 +85,30 @@ def write_param(group: h5py.Group, param: Parameterization) -> None:
         ds.attrs.update(a.describe())
 
 
+#: Most axes, and nodes per axis, a stored parameterization may have.
+MAX_AXES, MAX_NODES = 8, 1 << 16
+
+
 def read_param(group: h5py.Group) -> Parameterization:
     """Inverse of :func:`write_param`; a missing or malformed layout raises StoreError."""
     path, where = group.file.filename, group.name
-    if "axes" not in group:
-        raise StoreError(path, f"{where}/axes", "missing")
-    kind = _attr(path, group, "parameterization", str)
-    axes_g = group["axes"]
-    try:
-        axes = [(dict(axes_g[str(d)].attrs), axes_g[str(d)][...]) for d in range(len(axes_g))]
-        return from_description(kind, axes)
-    except (KeyError, GridError, TypeError, ValueError) as exc:
-        raise StoreError(path, f"{where}/axes", str(exc)) from None
+    with guarded(path, f"{where}/axes"):
+        if "axes" not in group:
+            raise StoreError(path, f"{where}/axes", "missing")
+        kind = _attr(path, group, "parameterization", str)
+        axes_g = group["axes"]
+        if not 1 <= len(axes_g) <= MAX_AXES:
+            raise StoreError(path, f"{where}/axes", f"must hold 1 to {MAX_AXES} axes; has {len(axes_g)}")
+        axes = []
+        for d in range(len(axes_g)):
+            ds = axes_g[str(d)]
+            if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or not 1 <= ds.shape[0] <= MAX_NODES:
+                raise StoreError(path, f"{where}/axes/{d}", f"must be 1 to {MAX_NODES} nodes")
+            axes.append((dict(ds.attrs), ds[...]))
+        try:
+            return from_description(kind, axes)
+        except GridError as exc:
+            raise StoreError(path, f"{where}/axes", str(exc)) from None
 
 
 def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip4",
@@ -131,22 +144,50 @@ def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip
     return g.name
 
 
+#: Most channels a stored table may declare (bounds what a file can make a reader allocate).
+MAX_CHANNELS = 4096
+
+
 def _attr(path: str, g: h5py.Group, key: str, kind: type):
-    if key not in g.attrs:
-        raise StoreError(path, f"{g.name}@{key}", "missing attribute")
-    val = g.attrs[key]
+    """Attribute ``key`` of ``g`` as a ``str`` (at most 4 KiB) or an ``int`` scalar, else StoreError."""
+    where = f"{g.name}@{key}"
+    with guarded(path, where):
+        if key not in g.attrs:
+            raise StoreError(path, where, "missing attribute")
+        val = g.attrs[key]
     if kind is str:
-        return val.decode() if isinstance(val, bytes) else str(val)
-    return kind(val)
+        if isinstance(val, bytes):
+            val = val.decode("utf-8", "replace")
+        if not isinstance(val, str) or len(val) > 4096:
+            raise StoreError(path, where, f"must be a short string; got {type(val).__name__}")
+        return val
+    if isinstance(val, (bool, np.bool_)) or not isinstance(val, (int, np.integer)):
+        raise StoreError(path, where, f"must be an integer scalar; got {type(val).__name__}")
+    return int(val)
+
+
+def _wavelengths(path: str, g: h5py.Group, channels: int) -> np.ndarray | None:
+    """The optional ``wavelengths_nm`` attribute: empty, or ``channels`` finite floats."""
+    with guarded(path, f"{g.name}@wavelengths_nm"):
+        wl = np.asarray(g.attrs.get("wavelengths_nm", []))
+    if wl.size and (wl.dtype.kind not in "fiu" or wl.shape != (channels,) or not np.all(np.isfinite(wl))):
+        raise StoreError(path, f"{g.name}@wavelengths_nm", f"must be {channels} finite numbers or empty")
+    return wl.astype(float) if wl.size else None
 
 
 def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: int = 512 << 20) -> Table:
     """Read and validate ``/tables/<name>`` of an open file.
 
     ``lazy=None`` reads tables above :data:`LAZY_BYTES` lazily (the file must stay open).
+    Whatever is wrong with the file raises :class:`StoreError` naming the object.
     """
     path = f.filename
     where = f"/tables/{name}"
+    with guarded(path, where):
+        return _read_table(f, path, where, name, lazy, cache_bytes)
+
+
+def _read_table(f: h5py.File, path: str, where: str, name: str, lazy: bool | None, cache_bytes: int) -> Table:
     if where not in f:
         raise StoreError(path, where, f"no such table; have {sorted(f.get('tables', {}))}")
     g = f[where]
@@ -156,23 +197,24 @@ def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: i
     param = read_param(g)
     values, mask = g["values"], g["mask"]
     channels = _attr(path, g, "channels", int)
+    if not 1 <= channels <= MAX_CHANNELS:
+        raise StoreError(path, f"{where}@channels", f"must be in [1, {MAX_CHANNELS}]; got {channels}")
     if values.dtype.kind != "f" or values.shape != param.shape + (channels,):
         raise StoreError(path, f"{where}/values", f"expected float {param.shape + (channels,)}; got {values.dtype} {values.shape}")
     if mask.shape != param.shape:
         raise StoreError(path, f"{where}/mask", f"expected shape {param.shape}; got {mask.shape}")
+    unc = g.get("uncertainty")
+    if unc is not None and (not isinstance(unc, h5py.Dataset) or unc.dtype.kind != "f" or unc.shape != values.shape):
+        raise StoreError(path, f"{where}/uncertainty", f"expected float {values.shape}")
     if lazy is None:
         lazy = values.size * 8 > LAZY_BYTES
     data = LazyGrid(values, cache_bytes) if lazy else values[...]
-    unc = g["uncertainty"][...] if "uncertainty" in g else None
-    try:
-        prov = json.loads(_attr(path, g, "provenance_json", str))
-    except json.JSONDecodeError as exc:
-        raise StoreError(path, f"{where}@provenance_json", f"not JSON: {exc}") from None
-    wl = np.asarray(g.attrs.get("wavelengths_nm", []), float)
+    prov = json_attr(path, g, "provenance_json")
+    wl = _wavelengths(path, g, channels)
     try:
         return Table(param, data, mask[...].astype(bool), method=_attr(path, g, "method", str),
-                     wavelengths_nm=wl if wl.size else None, units=_attr(path, g, "units", str),
-                     provenance=prov, uncertainty=unc, name=name)
+                     wavelengths_nm=wl, units=_attr(path, g, "units", str),
+                     provenance=prov, uncertainty=None if unc is None else unc[...], name=name)
     except GridError as exc:
         raise StoreError(path, where, str(exc)) from None
 
@@ -185,29 +227,34 @@ class TableFile(Mapping[str, Table]):
 
     def __init__(self, path: str | os.PathLike, lazy: bool | None = None) -> None:
         self.path = os.fspath(path)
+        self._file = open_read(self.path)  # a damaged file fails fast; a live campaign via SWMR
         try:
-            self._file = h5py.File(self.path, "r")
-        except OSError:
-            try:  # a campaign file still (or last) open for SWMR writing
-                self._file = h5py.File(self.path, "r", libver="latest", swmr=True)
-            except OSError as exc:
-                raise StoreError(self.path, "/", f"cannot open: {exc}") from None
-        if self._file.attrs.get("format") != FORMAT_NAME:
+            fmt = _attr(self.path, self._file, "format", str)
+            if fmt != FORMAT_NAME:
+                raise StoreError(self.path, "/@format", f"not a {FORMAT_NAME} file (got {fmt[:60]!r})")
+            with guarded(self.path, "/tables"):
+                self._names = sorted(self._file.get("tables", {}))
+        except StoreError:
             self._file.close()
-            raise StoreError(self.path, "/@format", f"not a {FORMAT_NAME} file")
+            raise
         self._lazy = lazy
         self._cache: dict[str, Table] = {}
 
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
     def __getitem__(self, name: str) -> Table:
+        if name not in self._names:
+            raise StoreError(self.path, f"/tables/{name}", f"no such table; have {self._names}")
         if name not in self._cache:
             self._cache[name] = read_table(self._file, name, self._lazy)
         return self._cache[name]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(sorted(self._file.get("tables", {})))
+        return iter(self._names)
 
     def __len__(self) -> int:
-        return len(self._file.get("tables", {}))
+        return len(self._names)
 
     def close(self) -> None:
         self._file.close()

@@ -2,18 +2,25 @@
 
 One HDF5 file per campaign (layout in ``docs/file-format.md``).  The log ``/log/readings``
 is a 1-D resizable dataset of :func:`reading_dtype` rows, chunked, shuffled, deflated and
-fletcher32-checksummed.  :meth:`CampaignStore.append` writes one batch and flushes it, with
-the file in SWMR mode, so
+fletcher32-checksummed.  Every state the file passes through on disk is recoverable:
 
-* a :class:`CampaignReader` in another process can follow the log while it grows, and
-* a crash mid-write loses at most the batch being written: :meth:`CampaignStore.open`
-  recovers a file left open by a killed writer (it copies every object through a SWMR
-  reader into a fresh file and atomically replaces the original), and readers keep only
-  the *verified prefix*: rows whose ``seq`` equals their index and whose batch is complete.
+* :meth:`CampaignStore.create` writes the new file under a temporary name and renames it
+  into place, so a kill during creation leaves no file or a whole one;
+* :meth:`CampaignStore.append` writes one batch and flushes it with the file in SWMR mode
+  (the only mode in which the file is ever open for writing under its own name), so a
+  :class:`CampaignReader` in another process can follow the log while it grows, and a
+  crash loses at most the batch being written;
+* :meth:`CampaignStore.write_table` closes the file, copies it, writes the table into the
+  copy and renames the copy over the original: the log and every earlier table survive a
+  kill at any instruction, and a table is either whole or absent;
+* :meth:`CampaignStore.open` recovers a file left flagged open by a killed writer: it
+  clears the flags on a byte copy (:func:`tables.h5safe.cleared_copy`, the equivalent of
+  ``h5clear``), copies every object into a fresh file keeping only the log's *verified
+  prefix* (rows whose ``seq`` equals their index and whose batch is complete), and
+  atomically replaces the original.
 
-Gridded tables are written with :meth:`CampaignStore.write_table` (see
-:mod:`tables.h5tables`); the file leaves SWMR mode for that and re-enters it on the next
-append.  A ``<file>.lock`` holding the writer's PID refuses a second live writer.
+A ``<file>.lock`` holding the writer's PID refuses a second live writer; temporary files a
+dead writer left beside the file (``<file>.<tag>-<pid>``) are removed on the next open.
 
 The campaign runner (``gonio``) uses: :meth:`CampaignStore.create` / :meth:`CampaignStore.open`,
 :func:`new_batch` + :meth:`CampaignStore.append`, :meth:`CampaignStore.readings` (to replay
@@ -25,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from typing import Any, Mapping
 
@@ -32,13 +40,17 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
+from tables.atomic import acquire_lock, check_lock, remove_stale_temps, replace, temp_name
 from tables.errors import StoreError
+from tables.h5safe import cleared_copy, guarded, json_attr, open_read, read_superblock
 from tables.h5tables import FORMAT_NAME, FORMAT_VERSION, software_version, write_table_group
 
 LOG = "/log/readings"
 #: Reading flags (bit values of the ``flags`` field).
 FLAG_SATURATED, FLAG_BLIND, FLAG_DARK, FLAG_CALIBRATION, FLAG_RETRIED = 1, 2, 4, 8, 16
 POSE = ("theta_i", "phi_i", "theta_o", "phi_o")
+#: Most channels a log may hold (a bound on what a file can make a reader allocate).
+MAX_CHANNELS = 4096
 
 
 def reading_dtype(channels: int) -> np.dtype:
@@ -91,27 +103,41 @@ def verified_prefix(rows: NDArray) -> int:
     return 0
 
 
-def _copy_through_swmr(path: str) -> None:
-    """Rewrite a file left open by a killed writer: copy via a SWMR reader, then replace."""
-    tmp = f"{path}.recover-{os.getpid()}"
+def _copy_objects(src: h5py.File, dst: h5py.File) -> None:
+    """Every attribute and object of ``src`` into ``dst``, the log cut to its verified prefix."""
+    for key, val in src.attrs.items():
+        dst.attrs[key] = val
+    for name in src:
+        src.copy(src[name], dst, name=name)
+    if LOG in dst:
+        log = dst[LOG]
+        log.resize((verified_prefix(log[...]),))
+
+
+def _recover(path: str) -> None:
+    """Rewrite a campaign file into a fresh one (every object, the verified log), atomically.
+
+    The source is read plainly from a flag-cleared copy when a writer died with the file
+    open, so a kill in any write mode is recovered and a damaged file fails fast.
+    """
+    cleared, out = temp_name(path, "cleared"), temp_name(path, "recover")
     try:
-        with h5py.File(path, "r", libver="latest", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
-            for key, val in src.attrs.items():
-                dst.attrs[key] = val
-            for name in src:
-                src.copy(src[name], dst, name=name)
-            if LOG in dst:
-                log = dst[LOG]
-                keep = verified_prefix(log[...])
-                log.resize((keep,))
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        source = path
+        if read_superblock(path).writer_open:
+            cleared_copy(path, cleared)
+            source = cleared
+        with guarded(path, "/ (recovery)"):
+            with h5py.File(source, "r") as src, h5py.File(out, "w", libver="latest") as dst:
+                _copy_objects(src, dst)
+        replace(out, path)
+    except StoreError as exc:
+        raise StoreError(path, exc.where, f"cannot recover the file: {exc.problem}") from None
     except OSError as exc:
         raise StoreError(path, "/", f"cannot recover the file: {exc}") from None
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        for tmp in (cleared, out):
+            if os.path.exists(tmp):
+                os.remove(tmp)
 
 
 def compact(path: str | os.PathLike) -> None:
@@ -124,61 +150,33 @@ def compact(path: str | os.PathLike) -> None:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise StoreError(path, "/", "no such file")
-    _check_lock(path)
-    _copy_through_swmr(path)
+    check_lock(path)
+    _recover(path)
 
 
-def _check_lock(path: str) -> None:
-    """Raise StoreError if ``<path>.lock`` names a live process other than this one."""
-    lock = f"{path}.lock"
-    if not os.path.exists(lock):
-        return
-    try:
-        pid = int(open(lock).read().strip() or "0")
-    except (OSError, ValueError):
-        pid = 0
-    if pid > 0 and pid != os.getpid() and _alive(pid):
-        raise StoreError(path, "<lock>", f"in use by a live writer (pid {pid}, {lock})")
-
-
-def _acquire_lock(path: str) -> str:
-    """Take ``<path>.lock`` atomically (O_EXCL); a stale lock (dead writer) is replaced."""
-    lock = f"{path}.lock"
-    for _ in range(3):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            _check_lock(path)  # raises while another live process holds it
-            try:
-                os.remove(lock)  # stale, or our own: take it over
-            except FileNotFoundError:
-                pass
-            continue
-        with os.fdopen(fd, "w") as fh:
-            fh.write(str(os.getpid()))
-        return lock
-    raise StoreError(path, "<lock>", f"could not take the writer lock {lock}")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+def _refuse_second_writer_here(path: str) -> None:
+    """Raise StoreError if a :class:`CampaignStore` of this process has ``path`` open."""
+    if os.path.realpath(path) in CampaignStore._open_here:
+        raise StoreError(path, "/", "cannot open for writing: a CampaignStore of this process has it open")
 
 
 class CampaignStore:
     """Writer of one campaign file.  Use :meth:`create` or :meth:`open`, not the constructor."""
 
+    #: Real paths of the files a store of this process has open for writing.
+    _open_here: set[str] = set()
+
     def __init__(self, path: str, channels: int) -> None:
         self.path = path
         self.channels = channels
         self.dtype = reading_dtype(channels)
-        self._lock = _acquire_lock(path)
+        check_lock(path)
+        _refuse_second_writer_here(path)
+        self._lock = acquire_lock(path)
+        CampaignStore._open_here.add(os.path.realpath(path))
+        remove_stale_temps(path)
         self._file: h5py.File | None = None
+        self._closed = False
         self._batch = 0
 
     # -------------------------------------------------------------- opening
@@ -186,7 +184,7 @@ class CampaignStore:
     def create(cls, path: str | os.PathLike, channels: int, *, spec: Mapping[str, Any] | None = None,
                seed: int | None = None, wavelengths_nm=None, chunk_rows: int = 1024,
                overwrite: bool = False) -> "CampaignStore":
-        """Create a new campaign file with an empty log.
+        """Create a new campaign file with an empty log (written aside, then renamed into place).
 
         Parameters
         ----------
@@ -201,18 +199,26 @@ class CampaignStore:
         if os.path.exists(path) and not overwrite:
             raise StoreError(path, "/", "file exists (use CampaignStore.open to resume)")
         store = cls(path, int(channels))
-        with h5py.File(path, "w", libver="latest") as f:
-            f.attrs.update({"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-                            "software_version": software_version(),
-                            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-            camp = f.create_group("campaign")
-            camp.attrs["spec_json"] = json.dumps(spec or {}, sort_keys=True, default=str)
-            camp.attrs["seed"] = -1 if seed is None else int(seed)
-            camp.attrs["channels"] = int(channels)
-            camp.attrs["wavelengths_nm"] = np.asarray(wavelengths_nm if wavelengths_nm is not None else [], float)
-            f.create_dataset(LOG, shape=(0,), maxshape=(None,), dtype=store.dtype, chunks=(int(chunk_rows),),
-                             compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
-        store._reopen(swmr=True)
+        tmp = temp_name(path, "create")
+        try:
+            with h5py.File(tmp, "w", libver="latest") as f:
+                f.attrs.update({"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+                                "software_version": software_version(),
+                                "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+                camp = f.create_group("campaign")
+                camp.attrs["spec_json"] = json.dumps(spec or {}, sort_keys=True, default=str)
+                camp.attrs["seed"] = -1 if seed is None else int(seed)
+                camp.attrs["channels"] = int(channels)
+                camp.attrs["wavelengths_nm"] = np.asarray(wavelengths_nm if wavelengths_nm is not None else [], float)
+                f.create_dataset(LOG, shape=(0,), maxshape=(None,), dtype=store.dtype, chunks=(int(chunk_rows),),
+                                 compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
+            replace(tmp, path)
+        except BaseException:
+            store.close()
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            raise
+        store._reopen()
         return store
 
     @classmethod
@@ -221,35 +227,33 @@ class CampaignStore:
         path = os.fspath(path)
         if not os.path.exists(path):
             raise StoreError(path, "/", "no such file")
-        _check_lock(path)  # before any recovery copy: never replace a file a live writer holds
-        try:
-            with h5py.File(path, "r", libver="latest") as f:
+        check_lock(path)  # before any recovery copy: never replace a file a live writer holds
+        _refuse_second_writer_here(path)
+        remove_stale_temps(path)
+        if read_superblock(path).writer_open:
+            _recover(path)  # left open by a killed writer
+        with guarded(path, LOG):
+            with h5py.File(path, "r") as f:
                 channels = _check_campaign(path, f)
-        except OSError:
-            _copy_through_swmr(path)  # left open by a killed writer
-            with h5py.File(path, "r", libver="latest") as f:
-                channels = _check_campaign(path, f)
+                rows = f[LOG][...]
+        if verified_prefix(rows) < rows.shape[0]:
+            _recover(path)  # a batch cut short: keep the verified prefix
+            rows = rows[:verified_prefix(rows)]
         store = cls(path, channels)
-        store._reopen(swmr=True)
-        rows = store._file[LOG][...]
-        keep = verified_prefix(rows)
-        if keep < rows.shape[0]:
-            store._reopen(swmr=False)
-            store._file[LOG].resize((keep,))
-            store._reopen(swmr=True)
-        store._batch = int(rows["batch"][keep - 1]) + 1 if keep else 0
+        store._reopen()
+        store._batch = int(rows["batch"][-1]) + 1 if rows.shape[0] else 0
         return store
 
-    def _reopen(self, swmr: bool) -> None:
+    def _reopen(self) -> None:
+        """Open the file for appending in SWMR mode (the only way it is opened for writing)."""
         if self._file is not None:
-            if bool(self._file.swmr_mode) == swmr:
-                return
-            self._file.close()
+            return
         try:
             self._file = h5py.File(self.path, "a", libver="latest")
-            if swmr:
-                self._file.swmr_mode = True
+            self._file.swmr_mode = True
         except (OSError, RuntimeError) as exc:  # e.g. a second writer of the file in this process
+            if self._file is not None:
+                self._file.close()
             self._file = None
             raise StoreError(self.path, "/", f"cannot open for writing: {exc}") from None
 
@@ -258,8 +262,9 @@ class CampaignStore:
         return int(self._handle()[LOG].shape[0])
 
     def _handle(self) -> h5py.File:
-        if self._file is None:
+        if self._closed:
             raise StoreError(self.path, "/", "store is closed")
+        self._reopen()
         return self._file
 
     def append(self, batch: NDArray) -> int:
@@ -279,7 +284,6 @@ class CampaignStore:
         rows = rows.astype(self.dtype)
         if not rows.size:
             return len(self)
-        self._reopen(swmr=True)
         log = self._handle()[LOG]
         start = int(log.shape[0])
         rows["seq"] = np.arange(start, start + rows.size, dtype=np.uint64)
@@ -306,13 +310,23 @@ class CampaignStore:
     def write_table(self, table, name: str | None = None, filter: str = "gzip4") -> str:
         """Write a gridded :class:`tables.Table` under ``/tables/<name>``; returns the HDF5 path.
 
-        The stored provenance adds the campaign spec and seed to the table's own.
+        The file is closed, copied, the table written into the copy, and the copy renamed
+        over the original: a kill at any moment leaves the file as it was or with the whole
+        table.  The stored provenance adds the campaign spec and seed to the table's own.
         """
-        self._reopen(swmr=False)
         camp = self._handle()["campaign"].attrs
         extra = {"campaign_spec": json.loads(camp["spec_json"]), "seed": int(camp["seed"])}
-        group = write_table_group(self._handle(), table, name or table.name, filter, extra)
-        self._handle().flush()
+        self._file.close()
+        self._file = None
+        tmp = temp_name(self.path, "table")
+        try:
+            shutil.copyfile(self.path, tmp)
+            with h5py.File(tmp, "a", libver="latest") as f:
+                group = write_table_group(f, table, name or table.name, filter, extra)
+            replace(tmp, self.path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
         return group
 
     def close(self) -> None:
@@ -320,6 +334,9 @@ class CampaignStore:
         if self._file is not None:
             self._file.close()
             self._file = None
+        if not self._closed:
+            self._closed = True
+            CampaignStore._open_here.discard(os.path.realpath(self.path))
             if os.path.exists(self._lock):
                 os.remove(self._lock)
 
@@ -331,19 +348,28 @@ class CampaignStore:
 
 
 def _check_campaign(path: str, f: h5py.File) -> int:
-    if f.attrs.get("format") != FORMAT_NAME:
-        raise StoreError(path, "/@format", f"not a {FORMAT_NAME} file (got {f.attrs.get('format')!r})")
-    if LOG not in f or "campaign" not in f:
-        raise StoreError(path, LOG, "missing the measurement log")
-    channels = int(f["campaign"].attrs.get("channels", 0))
-    if f[LOG].dtype != reading_dtype(max(channels, 1)):
-        raise StoreError(path, LOG, f"row type does not match reading_dtype({channels})")
-    return channels
+    """Validate the root and ``/campaign`` of an open campaign file; returns its channel count."""
+    with guarded(path, "/@format"):
+        fmt = f.attrs.get("format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode("utf-8", "replace")
+    if fmt != FORMAT_NAME:
+        raise StoreError(path, "/@format", f"not a {FORMAT_NAME} file (got {str(fmt)[:60]!r})")
+    with guarded(path, LOG):
+        if LOG not in f or "campaign" not in f:
+            raise StoreError(path, LOG, "missing the measurement log")
+        channels = f["campaign"].attrs.get("channels", 0)
+        dtype = f[LOG].dtype
+    if not isinstance(channels, (int, np.integer)) or not 1 <= int(channels) <= MAX_CHANNELS:
+        raise StoreError(path, "/campaign@channels", f"must be an integer in [1, {MAX_CHANNELS}]; got {channels!r:.60}")
+    if dtype != reading_dtype(int(channels)):
+        raise StoreError(path, LOG, f"row type does not match reading_dtype({int(channels)})")
+    return int(channels)
 
 
 def _stored_spec(f: h5py.File) -> dict:
     """The campaign spec a campaign file stores in ``/campaign`` (JSON attribute)."""
-    return json.loads(f["campaign"].attrs["spec_json"])
+    return json_attr(f.filename, f["campaign"], "spec_json")
 
 
 class CampaignReader:
@@ -351,17 +377,20 @@ class CampaignReader:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = os.fspath(path)
+        self._file = open_read(self.path)
         try:
-            self._file = h5py.File(self.path, "r", libver="latest", swmr=True)
-        except OSError as exc:
-            raise StoreError(self.path, "/", f"cannot open for SWMR reading: {exc}") from None
-        self.channels = _check_campaign(self.path, self._file)
+            self.channels = _check_campaign(self.path, self._file)
+        except StoreError:
+            self._file.close()
+            raise
 
     def refresh(self) -> int:
         """Pick up rows the writer has flushed since; returns the current row count."""
-        ds = self._file[LOG]
-        ds.refresh()
-        return int(ds.shape[0])
+        with guarded(self.path, LOG):
+            ds = self._file[LOG]
+            if self._file.swmr_mode:
+                ds.refresh()
+            return int(ds.shape[0])
 
     @property
     def spec(self) -> dict:
@@ -370,7 +399,8 @@ class CampaignReader:
 
     def readings(self) -> NDArray:
         """The verified prefix of the log as seen now."""
-        rows = self._file[LOG][...]
+        with guarded(self.path, LOG):
+            rows = self._file[LOG][...]
         return rows[:verified_prefix(rows)]
 
     def close(self) -> None:

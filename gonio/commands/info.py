@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 
@@ -14,19 +13,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _log_lines(path: str) -> list[str]:
-    """Log summary lines; the file is read without HDF5's lock, so a running campaign is not disturbed."""
-    import h5py
+    """Log summary lines; a running campaign is read through a SWMR reader and not disturbed."""
     import numpy as np
 
-    from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, verified_prefix
+    from tables.h5safe import guarded, open_read
+    from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, CampaignReader
 
-    with h5py.File(path, "r", libver="latest", swmr=True, locking=False) as f:
+    with open_read(path) as f, guarded(path, LOG):
         if LOG not in f:
             return ["log             none (a table file)"]
-        spec = json.loads(f["campaign"].attrs.get("spec_json", "{}"))
-        channels = int(f["campaign"].attrs.get("channels", 0))
-        rows = f[LOG][...]
-    rows = rows[:verified_prefix(rows)]
+    with CampaignReader(path) as reader:
+        spec, channels, rows = reader.spec, reader.channels, reader.readings()
     cal = (rows["flags"] & FLAG_CALIBRATION) != 0
     count = lambda bit: int(np.count_nonzero(rows["flags"][~cal] & bit))  # noqa: E731
     t = float(rows["t_instrument"][-1]) if len(rows) else 0.0
