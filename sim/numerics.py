@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 import os
+import types as types_module
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Callable, Iterator
 
 # numba's OpenMP workers spin after every parallel region by default, which on a shared
 # 2-core machine steals the CPU from the next (often serial) step: measured, the test suite
@@ -29,6 +30,22 @@ from numba.extending import intrinsic
 JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 njit = numba.njit
+
+
+def variant(func: Callable, name: str, **names: object) -> Callable:
+    """A copy of ``func`` under the name ``name``, whose globals add ``names``.
+
+    Use it to compile several variants of one kernel source, each cached by numba in its
+    own file (numba's cache files are named by qualified name and first line).  The callee
+    kernels a variant needs are passed as globals, never as closure cells: numba's cache
+    key pickles closure cells, and a compiled dispatcher pickles differently in every
+    process, so a closure over one misses the cache on every run and adds an entry to it.
+    """
+    copy = types_module.FunctionType(func.__code__, {**func.__globals__, **names}, name, func.__defaults__)
+    copy.__qualname__ = name
+    copy.__module__ = func.__module__
+    copy.__doc__ = func.__doc__
+    return copy
 
 #: Directions may be off unit length by at most this much (float32 input within it is fine).
 UNIT_TOLERANCE = 1e-5

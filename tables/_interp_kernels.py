@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from sim.numerics import JIT, njit, prange, prefetch
+from sim.numerics import JIT, njit, prange, prefetch, variant
 
 #: Rows ahead whose corners the blend asks the CPU to fetch into L2 (measured: 4, 8, 16 and 32
 #: within noise of each other on 3 axes; 16 best on 4 axes).
@@ -332,6 +332,5 @@ def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform,
 
 
 #: The same kernel compiled without the parallel machinery, for runs on one numba thread
-#: (about a third faster there).  Not cached: it shares ``_kernel``'s Python function, and
-#: numba's cache index is keyed by that function, not by the compile options.
-_kernel_serial = njit(fastmath={"contract"}, **dict(JIT, cache=False))(_kernel.py_func)
+#: (about a third faster there); a renamed copy of its source, so it has its own cache file.
+_kernel_serial = njit(fastmath={"contract"}, **JIT)(variant(_kernel.py_func, "_kernel_serial"))

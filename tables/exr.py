@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from sim.brdf.base import BRDF
 from sim.geometry import spherical_to_cartesian
+from tables.atomic import remove_stale_temps, replace, temp_name
 from tables.errors import ExportError
 from tables.table import Table, hemisphere_image
 
@@ -61,8 +62,16 @@ def write_exr(path: str | os.PathLike, layers: dict[str, NDArray], names: Sequen
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for key, value in (attributes or {}).items():
         header[f"gonio_{key}"] = value if isinstance(value, float) else str(value)
-    with OpenEXR.File(header, channels) as f:
-        f.write(os.fspath(path))
+    path = os.fspath(path)
+    remove_stale_temps(path)
+    tmp = temp_name(path, "exr")
+    try:
+        with OpenEXR.File(header, channels) as f:
+            f.write(tmp)
+        replace(tmp, path)  # a kill mid-write leaves the old image or none, never half of one
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def read_exr(path: str | os.PathLike) -> tuple[dict[str, NDArray[np.float32]], dict[str, object]]:

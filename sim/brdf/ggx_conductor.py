@@ -56,7 +56,7 @@ from typing import Callable
 
 import numpy as np
 
-from sim.numerics import JIT, UNIT_TOLERANCE, first_invalid_direction, njit, prange, threads_for
+from sim.numerics import JIT, UNIT_TOLERANCE, first_invalid_direction, njit, prange, threads_for, variant
 
 #: The kernel's test of a row: | |w|² - 1 | <= UNIT_LIMIT.
 UNIT_LIMIT = 2.0 * UNIT_TOLERANCE
@@ -147,20 +147,23 @@ def _make_kernels(name: str, float_type: type, hh_min: float, z_min: float, shar
     block.__qualname__ = block.__name__ = f"_block_{name}"  # distinct numba cache entries
     block_jit = njit(fastmath={"contract"}, **JIT)(block)
 
-    def rows_kernel(wi, wo, ax, ay, correlated, constants, limit, out, flags):
-        rows = wi.shape[0]
-        a, b, o = wi.reshape(-1), wo.reshape(-1), out.reshape(-1)
-        spans = (rows + SPAN - 1) // SPAN
-        flagged = 0
-        for blk in prange((spans + SPANS_PER_BLOCK - 1) // SPANS_PER_BLOCK):
-            for span in range(blk * SPANS_PER_BLOCK, min((blk + 1) * SPANS_PER_BLOCK, spans)):
-                lo, hi = 3 * span * SPAN, 3 * min((span + 1) * SPAN, rows)
-                flags[span] = block_jit(a[lo:hi], b[lo:hi], o[lo:hi], ax, ay, correlated, constants, limit)
-                flagged += flags[span]
-        return flagged
-
-    rows_kernel.__qualname__ = rows_kernel.__name__ = f"_rows_{name}"
+    rows_kernel = variant(_rows_template, f"_rows_{name}", block_kernel=block_jit)
     return njit(parallel=True, **JIT)(rows_kernel)
+
+
+def _rows_template(wi, wo, ax, ay, correlated, constants, limit, out, flags):
+    """The parallel driver over spans; ``block_kernel`` is a global of each variant."""
+    rows = wi.shape[0]
+    a, b, o = wi.reshape(-1), wo.reshape(-1), out.reshape(-1)
+    spans = (rows + SPAN - 1) // SPAN
+    flagged = 0
+    for blk in prange((spans + SPANS_PER_BLOCK - 1) // SPANS_PER_BLOCK):
+        for span in range(blk * SPANS_PER_BLOCK, min((blk + 1) * SPANS_PER_BLOCK, spans)):
+            lo, hi = 3 * span * SPAN, 3 * min((span + 1) * SPAN, rows)
+            flags[span] = block_kernel(a[lo:hi], b[lo:hi], o[lo:hi], ax, ay, correlated, constants,  # noqa: F821
+                                       limit)
+            flagged += flags[span]
+    return flagged
 
 
 @dataclass(frozen=True)
