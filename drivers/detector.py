@@ -97,7 +97,7 @@ class Detector(Device):
     poll_s : float
         Interval between fetches while an integration runs.
     **options
-        ``checksum``, ``timeout``, ``retries`` of :class:`~drivers.device.Device`.
+        ``checksum``, ``timeout``, ``retries``, ``id_quarantine_s`` of :class:`~drivers.device.Device`.
     """
 
     raise_flags = frozenset({"WR"})

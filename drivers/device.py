@@ -1,13 +1,17 @@
 """The request/reply engine shared by the motion, detector and lamp drivers.
 
 :meth:`Device.request` sends one command with a fresh message id and returns the reply
-carrying that id, skipping stale, duplicated and corrupted lines.  A request that is
-*idempotent* (a query, an absolute move, a setting) is simply resent on a timeout or a
+carrying that id, skipping stale, duplicated and corrupted lines.  Ids come from
+:class:`~drivers.ids.MessageIds`, which keeps each id out of use for ``id_quarantine_s``
+after it was sent, so a late reply cannot carry the id of a later request.  A request that
+is *idempotent* (a query, an absolute move, a setting) is simply resent on a timeout or a
 corrupted reply, at most ``retries`` times.  A request that is not (a trigger, a homing run)
 is resent only after its ``verify`` callback, which asks the device with idempotent queries,
 says it did not take effect.  ``RJ AGAIN`` means "not executed, send again" and is retried in
 both cases.  Every wait is bounded by ``timeout`` per attempt, so a call returns or raises
-within ``(retries + 1) * timeout`` plus the verify queries.
+within ``(retries + 1) * timeout`` plus the verify queries (plus, only above 100,000
+requests per ``id_quarantine_s``, a wait of at most ``id_quarantine_s`` per attempt for a
+free id).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from drivers.errors import (
     RejectedError,
     StallError,
 )
+from drivers.ids import ID_QUARANTINE_S, MessageIds
 from drivers.protocol import Reply, Request, decode_reply, encode_request
 from drivers.transport import Transport
 
@@ -45,6 +50,8 @@ class Stats:
     bad_lines: int = 0
     stale_replies: int = 0
     verified: int = 0
+    #: Times pending input was discarded before an id was reused (see :mod:`drivers.ids`).
+    flushes: int = 0
 
 
 def fault_error(flags: tuple[str, ...], message: str) -> DeviceFaultError:
@@ -73,6 +80,15 @@ def rejection(reply: Reply, line: str) -> DriverError:
 class Device:
     """One addressed device on a serial line.
 
+    A reply is accepted only if it answers the request outstanding, provided the link
+    never holds a reply longer than ``id_quarantine_s`` (from the request being sent to the
+    reply reaching the host).  A message id is not sent again until ``id_quarantine_s`` has
+    passed since its last use (the driver waits for it, at most ``id_quarantine_s``, when
+    more than 100,000 requests go out within one quarantine), and input that may have come
+    in meanwhile and is still unread is discarded first.  Late and duplicated replies are
+    then never taken for another request's, at any speed (``docs/protocol.md``, "Message
+    ids").
+
     Parameters
     ----------
     port : str or Transport
@@ -86,18 +102,35 @@ class Device:
         Seconds to wait for each attempt's reply.
     retries : int
         How many times a lost or corrupted exchange is retried.
+    id_quarantine_s : float
+        Seconds a message id stays out of use after it was sent (default 30 s, above the
+        20 s the mock's faults may hold a reply); 0 turns the quarantine off.
+
+    Attributes
+    ----------
+    stats : Stats
+        What the retry machinery absorbed.
+    ids : MessageIds
+        The message ids, with their quarantine (``ids.waits``: how often it was felt).
     """
 
     #: Warning flags that raise :func:`fault_error` on any reply (set by subclasses).
     raise_flags: frozenset[str] = frozenset()
 
     def __init__(
-        self, port: str | Transport, address: int, checksum: bool = True, timeout: float = 0.5, retries: int = 3
+        self,
+        port: str | Transport,
+        address: int,
+        checksum: bool = True,
+        timeout: float = 0.5,
+        retries: int = 3,
+        id_quarantine_s: float = ID_QUARANTINE_S,
     ) -> None:
         if isinstance(address, bool) or not isinstance(address, int) or not 1 <= address <= 99:
             raise DriverError(f"device address {address!r} must be an integer in [1, 99]")
         if not timeout > 0 or not isinstance(retries, int) or retries < 0:
             raise DriverError(f"need timeout > 0 and retries >= 0, got {timeout!r}, {retries!r}")
+        self.ids = MessageIds(id_quarantine_s)
         self._owns = not isinstance(port, Transport)
         self.transport = Transport(port) if self._owns else port
         self.address = address
@@ -105,7 +138,6 @@ class Device:
         self.timeout = timeout
         self.retries = retries
         self.stats = Stats()
-        self._next_id = 0
 
     def close(self) -> None:
         """Close the port if this device opened it."""
@@ -171,9 +203,10 @@ class Device:
                     if verify():
                         self.stats.verified += 1
                         return None
-            req = Request(self.address, axis, self._take_id(), command, tokens, self.checksum)
+            msg_id, flush = self.ids.take()
+            req = Request(self.address, axis, msg_id, command, tokens, self.checksum)
             try:
-                reply = self._exchange(req)
+                reply = self._exchange(req, flush)
             except (DriverTimeoutError, ProtocolError) as exc:
                 last = exc
                 continue
@@ -199,20 +232,34 @@ class Device:
         assert reply is not None  # only verified non-idempotent requests return None
         return reply
 
-    def _take_id(self) -> int:
-        msg_id = self._next_id
-        self._next_id = (msg_id + 1) % 100
-        return msg_id
-
-    def _exchange(self, req: Request) -> Reply:
+    def _exchange(self, req: Request, flush: bool = False) -> Reply:
         """One attempt: write the request, return the reply with its id.
 
-        A corrupted line raises :class:`ProtocolError` at once (it most likely was the
-        reply), so the caller retries without waiting out the deadline.
+        With ``flush``, pending input is discarded first (a stale line may wait there for
+        the id being reused).  A corrupted line raises :class:`ProtocolError` at once (it
+        most likely was the reply), so the caller retries without waiting out the deadline.
         """
+        transport, ids = self.transport, self.ids
+        start = ids.now()
+        if flush:
+            transport.flush_input()
+            self.stats.flushes += 1
+        line = encode_request(req)
+        try:
+            transport.write(line)
+        finally:
+            ids.sent(req.msg_id)
+        try:
+            reply = self._await(req, time.monotonic() + self.timeout)
+        except DriverTimeoutError:
+            ids.drained(start)  # read until the deadline: nothing from before the request is left
+            raise
+        ids.drained(start)  # the reply came after the request, and everything before it was read
+        return reply
+
+    def _await(self, req: Request, deadline: float) -> Reply:
+        """Read lines until the reply to ``req``, skipping stale ones."""
         transport = self.transport
-        transport.write(encode_request(req))
-        deadline = time.monotonic() + self.timeout
         while True:
             remaining = deadline - time.monotonic()
             try:

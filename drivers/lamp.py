@@ -28,7 +28,7 @@ class Lamp(Device):
     poll_s : float
         Interval between status polls while an actuation runs.
     **options
-        ``checksum``, ``timeout``, ``retries`` of :class:`~drivers.device.Device`.
+        ``checksum``, ``timeout``, ``retries``, ``id_quarantine_s`` of :class:`~drivers.device.Device`.
     """
 
     raise_flags = frozenset({"WR"})

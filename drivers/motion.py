@@ -65,7 +65,7 @@ class MotionController(Device):
     poll_s : float
         Interval between status polls while waiting for motion to end.
     **options
-        ``checksum``, ``timeout``, ``retries`` of :class:`~drivers.device.Device`.
+        ``checksum``, ``timeout``, ``retries``, ``id_quarantine_s`` of :class:`~drivers.device.Device`.
     """
 
     def __init__(self, port: str | Transport, address: int = 1, poll_s: float = 0.005, **options: object) -> None:

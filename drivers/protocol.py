@@ -3,10 +3,10 @@
 A request is ``/AA X II command args...[:CC]`` and a reply is
 ``@AA X II OK|RJ BUSY|IDLE FLAGS data...[:CC]``, one ASCII line each, where ``AA`` is the
 device address (0-99), ``X`` the axis (0-9, 0 = the whole device), ``II`` the message id
-(0-99, echoed in the reply; ``--`` when the device could not read it), ``FLAGS`` ``--`` or
-comma-separated two-letter warning flags, and ``:CC`` an optional LRC checksum (two
-uppercase hex digits, the two's complement of the byte sum of the text between the start
-character and the colon).
+(0-99999, 1-5 digits; the reply echoes it with at least two digits, or ``--`` when the
+device could not read it), ``FLAGS`` ``--`` or comma-separated two-letter warning flags,
+and ``:CC`` an optional LRC checksum (two uppercase hex digits, the two's complement of the
+byte sum of the text between the start character and the colon).
 
 Every decoder maps *any* byte string to a frame or raises :class:`ProtocolError` (a
 :class:`~drivers.errors.DriverError`); no other exception escapes.
@@ -27,6 +27,8 @@ MAX_LINE = 4096
 REQUEST_START = "/"
 REPLY_START = "@"
 NO_ID = "--"
+#: Largest message id: 1-5 decimal digits on the wire (``docs/protocol.md``, "Message ids").
+MAX_ID = 99_999
 NO_FLAGS = "--"
 
 #: Reason codes of ``RJ`` replies (``docs/protocol.md``, "Reason codes").
@@ -41,8 +43,9 @@ _REPLY_START = REPLY_START.encode("ascii")
 #: Every two-digit upper-case hex string, as bytes -> its value, and back.
 _HEX_VALUES = {b"%02X" % i: i for i in range(256)}
 _HEX_TEXT = [b"%02X" % i for i in range(256)]
-#: Two-digit decimal texts of 0-99 (reply address and message id).
+#: Two-digit decimal texts of 0-99 (reply addresses).
 _ID_TEXT = ["%02d" % i for i in range(100)]
+_ID_DIGITS = len(str(MAX_ID))
 
 
 class Request(NamedTuple):
@@ -55,7 +58,7 @@ class Request(NamedTuple):
     axis : int
         Axis number, 0-9 (0 = the device as a whole).
     msg_id : int
-        Message id, 0-99, echoed by the reply.
+        Message id, 0-99999, echoed by the reply.
     command : str
         The command word (``move``, ``CONF:INT?``, ...); empty for a status poll.
     args : tuple of str
@@ -164,7 +167,7 @@ def encode_request(req: Request) -> bytes:
         longer than :data:`MAX_LINE`.
     """
     address, axis, msg_id, command, args, checksum = req
-    head = f"{_bounded(address, 0, 99, 'address')} {_bounded(axis, 0, 9, 'axis')} {_bounded(msg_id, 0, 99, 'message id')}"
+    head = f"{_bounded(address, 0, 99, 'address')} {_bounded(axis, 0, 9, 'axis')} {_bounded(msg_id, 0, MAX_ID, 'message id')}"
     if command == "":
         if args:
             raise ProtocolError("a status poll (empty command) takes no arguments")
@@ -183,7 +186,7 @@ def encode_reply(rep: Reply) -> bytes:
     address, axis, msg_id, ok, busy, flags, data, checksum = rep
     _bounded(address, 0, 99, "address")
     _bounded(axis, 0, 9, "axis")
-    ident = NO_ID if msg_id is None else _ID_TEXT[_bounded(msg_id, 0, 99, "message id")]
+    ident = NO_ID if msg_id is None else f"{_bounded(msg_id, 0, MAX_ID, 'message id'):02d}"  # 2-5 digits
     if flags and not FLAGS.issuperset(flags):
         raise ProtocolError(f"unknown warning flags {sorted(set(flags) - FLAGS)}; known: {sorted(FLAGS)}")
     if not ok and (not data or data[0] not in REASONS):
@@ -224,9 +227,8 @@ def _split_line(line: bytes, start: bytes) -> tuple[list[str], bool]:
     given = _HEX_VALUES.get(line[end - 2 : end]) if line[end - 3 : end - 2] == b":" and end >= 4 else None
     checksum = given is not None
     body = line[1 : end - 3] if checksum else line[1:end]
-    if checksum:
-        if lrc(body) != given:
-            raise ChecksumError(f"checksum {given:02X} does not match {lrc(body):02X} for {body[:40]!r}")
+    if checksum and lrc(body) != given:
+        raise ChecksumError(f"checksum {given:02X} does not match {lrc(body):02X} for {body[:40]!r}")
     try:
         text = body.decode("ascii")
     except UnicodeDecodeError:
@@ -243,9 +245,7 @@ def _spacing_problem(text: str) -> str:
     """Name what breaks the single-space token grammar of a frame body."""
     if not text:
         return "empty body"
-    if text[0] == " ":
-        return "leading space"
-    return "trailing space" if text[-1] == " " else "doubled space"
+    return "leading space" if text[0] == " " else "trailing space" if text[-1] == " " else "doubled space"
 
 
 #: Valid 1-2 digit decimal tokens -> value (so "7" and "07" both read 7).
@@ -259,6 +259,16 @@ def _small_int(token: str, low: int, high: int, what: str) -> int:
     if not low <= value <= high:
         raise ProtocolError(f"{what} {value} outside [{low}, {high}]")
     return value
+
+
+def _message_id(token: str) -> int:
+    """A message id token: 1-5 decimal digits (leading zeros allowed)."""
+    value = _SMALL_INTS.get(token)  # 1-2 digits: one dict lookup; longer: a digit check
+    if value is not None:
+        return value
+    if len(token) <= _ID_DIGITS and token.isdigit() and token.isascii():
+        return int(token)
+    raise ProtocolError(f"message id {token!r} must be 1-{_ID_DIGITS} decimal digits")
 
 
 def decode_request(line: bytes) -> Request:
@@ -276,7 +286,7 @@ def decode_request(line: bytes) -> Request:
     return Request(
         _small_int(tokens[0], 0, 99, "address"),
         _small_int(tokens[1], 0, 9, "axis"),
-        _small_int(tokens[2], 0, 99, "message id"),
+        _message_id(tokens[2]),
         tokens[3] if len(tokens) > 3 else "",
         tuple(tokens[4:]),
         checksum,
@@ -319,11 +329,10 @@ def decode_reply(line: bytes) -> Reply:
     data = tuple(tokens[6:])
     if not ok and (not data or data[0] not in REASONS):
         raise ProtocolError(f"rejection without a known reason code: {tokens}")
-    ident = tokens[2]
     return Reply(
         _small_int(tokens[0], 0, 99, "address"),
         _small_int(tokens[1], 0, 9, "axis"),
-        None if ident == NO_ID else _small_int(ident, 0, 99, "message id"),
+        None if tokens[2] == NO_ID else _message_id(tokens[2]),
         ok,
         _choice(tokens[4], _BUSY),
         _decode_flags(tokens[5]),

@@ -13,7 +13,7 @@ from drivers.detector import Detector
 from drivers.errors import DriverError
 from drivers.lamp import Lamp
 from drivers.motion import MotionController, to_steps
-from drivers.protocol import Request, decode_reply, encode_request
+from drivers.protocol import MAX_ID, Request, decode_reply, encode_request
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ ARGS = st.one_of(
 @given(
     st.sampled_from([1, 2, 3, 0, 7]),
     st.integers(0, 9),
-    st.integers(0, 99),
+    st.one_of(st.integers(0, 99), st.integers(0, MAX_ID)),
     st.sampled_from(WORDS),
     st.lists(ARGS, max_size=5),
     st.booleans(),

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from drivers.errors import ChecksumError, DriverError, ProtocolError
 from drivers.protocol import (
     FLAGS,
+    MAX_ID,
     MAX_LINE,
     REASONS,
     Reply,
@@ -40,7 +41,7 @@ requests = st.builds(
     Request,
     address=st.integers(0, 99),
     axis=st.integers(0, 9),
-    msg_id=st.integers(0, 99),
+    msg_id=st.integers(0, MAX_ID),
     command=token,
     args=st.lists(token, max_size=6).map(tuple),
     checksum=st.booleans(),
@@ -50,7 +51,7 @@ replies = st.builds(
     Reply,
     address=st.integers(0, 99),
     axis=st.integers(0, 9),
-    msg_id=st.one_of(st.none(), st.integers(0, 99)),
+    msg_id=st.one_of(st.none(), st.integers(0, MAX_ID)),
     ok=st.just(True),
     busy=st.booleans(),
     flags=st.lists(st.sampled_from(sorted(FLAGS)), max_size=3, unique=True).map(tuple),
@@ -87,13 +88,30 @@ def test_known_frames():
 
 
 @pytest.mark.parametrize(
+    "msg_id, request_text, reply_text",
+    [(0, "0", "00"), (7, "7", "07"), (99, "99", "99"), (100, "100", "100"), (12345, "12345", "12345"), (MAX_ID, "99999", "99999")],
+)
+def test_message_ids_on_the_wire(msg_id, request_text, reply_text):
+    """Requests write the id as it is, replies with at least two digits; both read 1-5 digits."""
+    assert encode_request(Request(2, 0, msg_id, "COUN?")) == f"/2 0 {request_text} COUN?\r\n".encode()
+    assert encode_reply(Reply(2, 0, msg_id, True, False)) == f"@02 0 {reply_text} OK IDLE --\r\n".encode()
+    for text in {request_text, reply_text, f"{msg_id:05d}"}:
+        assert decode_request(f"/2 0 {text} COUN?".encode()).msg_id == msg_id
+        assert decode_reply(f"@02 0 {text} OK IDLE --".encode()).msg_id == msg_id
+
+
+@pytest.mark.parametrize(
     "line",
     [
         b"",
         b"\r\n",
         b"/",
         b"/1 0",
-        b"/1 0 100 get",
+        b"/1 0 100000 get",
+        b"/1 0 000001 get",
+        b"/1 0 1e3 get",
+        b"@01 0 100000 OK IDLE --",
+        b"@01 0 -1 OK IDLE --",
         b"/1 10 1 get",
         b"/x 0 1 get",
         b"/1 0 1 get\x00pos",
@@ -125,6 +143,8 @@ def test_checksum_mismatch_is_a_checksum_error():
     [
         Request(100, 0, 1, "get"),
         Request(1, -1, 1, "get"),
+        Request(1, 0, MAX_ID + 1, "get"),
+        Request(1, 0, -1, "get"),
         Request(1, 0, 1, "bad token"),
         Request(1, 0, 1, "get", ("x:AB",)),
         Request(1, 0, 1, "", ("pos",)),
