@@ -1,0 +1,263 @@
+"""The ``kill -9`` harness: kill ``gonio run`` at seeded moments, resume, compare with a clean run.
+
+For one campaign file, :func:`kill_and_resume` runs the campaign once uninterrupted (the
+reference), then for each of ``moments`` seeded instants spread uniformly over the
+reference's wall time (start-up, acquisition, gridding, the error against truth, the EXR
+preview, the final compaction) it
+
+1. starts ``gonio run`` in a forked child (a fresh process state, the imports shared),
+2. sends it ``SIGKILL`` at that instant,
+3. checks that whatever file the kill left opens (:class:`tables.store.CampaignReader`
+   and :func:`tables.open`), and which phase the kill hit (:func:`phase_of`),
+4. runs ``gonio run --resume`` to the end in another child, and
+5. compares the log (every field but ``t_wall``, which is wall-clock time, and the batch
+   numbering, which depends on where the run was cut) and the table (values, mask,
+   uncertainty) with the reference's, bit for bit.
+
+Children are forked rather than spawned so that each moment costs a campaign, not an
+interpreter start and the numba cache loads; they run at most ``parallel`` at a time.
+Used by ``tests/gonio/test_gonio_crash.py`` and ``bench/bench_reliability.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import random
+import shutil
+import signal
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+#: Log fields compared bit for bit (``t_wall`` is wall time; ``batch``, ``batch_rows`` depend on the cut).
+LOG_FIELDS = ("seq", "commanded", "actual", "value", "uncertainty", "range", "flags", "t_instrument")
+
+
+@dataclass
+class Outcome:
+    """What one kill left and what its resume gave."""
+
+    moment_s: float
+    phase: str
+    opened: bool
+    resumed: bool
+    identical: bool
+    problem: str = ""
+
+
+@dataclass
+class Report:
+    """All outcomes of one campaign, with the reference run's wall time."""
+
+    campaign: str
+    reference_s: float
+    outcomes: list[Outcome] = field(default_factory=list)
+
+    def count(self, predicate: Callable[[Outcome], bool]) -> int:
+        return sum(1 for o in self.outcomes if predicate(o))
+
+    def phases(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for o in self.outcomes:
+            out[o.phase] = out.get(o.phase, 0) + 1
+        return out
+
+
+def _child(argv: list[str], workdir: pathlib.Path) -> int:
+    """Fork a child that runs ``gonio`` with ``argv`` in ``workdir``; returns its pid."""
+    pid = os.fork()
+    if pid:
+        return pid
+    code = 1
+    try:
+        os.chdir(workdir)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        from gonio.cli import main
+
+        code = main(argv)
+    finally:
+        os._exit(code)
+
+
+def _wait(pid: int, timeout_s: float) -> int | None:
+    """Exit status of ``pid`` within ``timeout_s`` (killed and None past it)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        time.sleep(0.01)
+    os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+    return None
+
+
+def _snapshot(path: pathlib.Path, table: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The log rows and the table arrays of a finished campaign file."""
+    import tables
+    from tables.store import CampaignReader
+
+    with CampaignReader(path) as reader:
+        rows = reader.readings()
+    with tables.open(path) as tf:
+        t = tf[table]
+        arrays = {"values": np.asarray(t.values), "mask": np.asarray(t.mask)}
+        if t.uncertainty is not None:
+            arrays["uncertainty"] = np.asarray(t.uncertainty)
+    return rows, arrays
+
+
+def same(a: tuple[np.ndarray, dict], b: tuple[np.ndarray, dict]) -> str:
+    """'' when two snapshots are bit-identical, else what differs."""
+    (rows_a, tab_a), (rows_b, tab_b) = a, b
+    if rows_a.shape != rows_b.shape:
+        return f"log has {rows_b.shape[0]} rows, reference {rows_a.shape[0]}"
+    for name in LOG_FIELDS:
+        if rows_a[name].tobytes() != rows_b[name].tobytes():
+            return f"log field {name} differs"
+    if tab_a.keys() != tab_b.keys():
+        return f"table arrays {sorted(tab_b)} vs {sorted(tab_a)}"
+    for name in tab_a:
+        if tab_a[name].tobytes() != tab_b[name].tobytes():
+            return f"table {name} differs"
+    return ""
+
+
+def phase_of(path: pathlib.Path, table: str, reference_rows: int) -> str:
+    """Which part of a run a kill hit, read from the file it left.
+
+    ``start-up`` (no file yet), ``acquisition`` (log shorter than the reference's),
+    ``gridding`` (whole log, no table yet), ``finishing`` (table written: error, preview,
+    compaction), ``after close`` (the run had ended).
+    """
+    import tables
+    from tables.store import CampaignReader
+
+    if not path.exists():
+        return "start-up"
+    with CampaignReader(path) as reader:
+        n = len(reader.readings())
+    if n < reference_rows:
+        return "acquisition"
+    with tables.open(path) as tf:
+        return "finishing" if table in tf else "gridding"
+
+
+def _opens(path: pathlib.Path) -> str:
+    """'' when the file a kill left (if any) opens for reading, else the error."""
+    if not path.exists():
+        return ""
+    import tables
+    from tables.store import CampaignReader
+
+    try:
+        with CampaignReader(path) as reader:
+            reader.readings()
+        with tables.open(path) as tf:
+            for name in tf:
+                tf[name]
+    except Exception as exc:  # noqa: BLE001 - any failure to open is the finding
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
+@dataclass
+class _Slot:
+    workdir: pathlib.Path
+    moment: float
+    pid: int
+    started: float
+    ended_by_itself: bool = False
+
+
+def kill_and_resume(campaign: pathlib.Path, output: str, table: str, moments: int, seed: int,
+                    scratch: pathlib.Path, parallel: int = 2, timeout_s: float = 300.0) -> Report:
+    """Kill ``gonio run campaign`` at ``moments`` seeded instants and check every resume.
+
+    Parameters
+    ----------
+    campaign : the campaign TOML (its folder is copied per run, so ``output`` is relative)
+    output, table : the output file name and the table name the campaign writes
+    moments : how many kills
+    seed : seeds the instants
+    scratch : a folder for the runs (one subfolder per moment, removed when it passed)
+    parallel : runs at a time
+    timeout_s : bound on every child
+    """
+    campaign = pathlib.Path(campaign)
+    ref_dir = scratch / "reference"
+    shutil.copytree(campaign.parent, ref_dir, dirs_exist_ok=True)
+    t0 = time.monotonic()
+    code = _wait(_child(["run", campaign.name], ref_dir), timeout_s)
+    report = Report(campaign.name, time.monotonic() - t0)
+    if code != 0:
+        raise RuntimeError(f"the reference run of {campaign} failed with exit status {code}")
+    reference = _snapshot(ref_dir / output, table)
+    rng = random.Random(seed)
+    killed = _kill_all([rng.uniform(0.0, 1.05 * report.reference_s) for _ in range(moments)],
+                       campaign, output, scratch, parallel)
+    outcomes = [_inspect(slot, output, table, reference) for slot in killed]
+    _resume_all([(s, o) for s, o in zip(killed, outcomes) if o.opened], campaign.name, output, table,
+                reference, parallel, timeout_s)
+    report.outcomes = outcomes
+    return report
+
+
+def _kill_all(instants: list[float], campaign: pathlib.Path, output: str, scratch: pathlib.Path,
+              parallel: int) -> list[_Slot]:
+    """Start a run per instant (``parallel`` at a time) and SIGKILL each at its instant."""
+    pending, running, done = list(enumerate(instants)), [], []
+    while pending or running:
+        while pending and len(running) < parallel:
+            k, moment = pending.pop(0)
+            work = scratch / f"kill{k:03d}"
+            shutil.copytree(campaign.parent, work, dirs_exist_ok=True)
+            (work / output).unlink(missing_ok=True)
+            running.append(_Slot(work, moment, _child(["run", campaign.name], work), time.monotonic()))
+        running.sort(key=lambda s: s.started + s.moment)
+        slot = running.pop(0)
+        time.sleep(max(0.0, slot.started + slot.moment - time.monotonic()))
+        finished, _ = os.waitpid(slot.pid, os.WNOHANG)
+        slot.ended_by_itself = bool(finished)
+        if not finished:
+            os.kill(slot.pid, signal.SIGKILL)
+            os.waitpid(slot.pid, 0)
+        done.append(slot)
+    return done
+
+
+def _inspect(slot: _Slot, output: str, table: str, reference) -> Outcome:
+    """Whether the file a kill left opens, and which phase the kill hit."""
+    path = slot.workdir / output
+    problem = _opens(path)
+    if problem:
+        phase = "unreadable"
+    elif slot.ended_by_itself:
+        phase = "after close"
+    else:
+        phase = phase_of(path, table, reference[0].shape[0])
+    return Outcome(slot.moment, phase, not problem, False, False, problem)
+
+
+def _resume_all(jobs: list, name: str, output: str, table: str, reference, parallel: int,
+                timeout_s: float) -> None:
+    """``gonio run --resume`` every killed run (``parallel`` at a time) and compare it."""
+    while jobs:
+        batch, jobs = jobs[:parallel], jobs[parallel:]
+        pids = [(_child(["run", name, "--resume"], slot.workdir), slot, outcome) for slot, outcome in batch]
+        for pid, slot, outcome in pids:
+            code = _wait(pid, timeout_s)
+            outcome.resumed = code == 0
+            if not outcome.resumed:
+                outcome.problem = f"--resume exited {code}"
+                continue
+            outcome.problem = same(reference, _snapshot(slot.workdir / output, table))
+            outcome.identical = not outcome.problem
+            if outcome.identical:
+                shutil.rmtree(slot.workdir, ignore_errors=True)
