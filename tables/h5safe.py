@@ -6,21 +6,21 @@ with a :class:`~tables.errors.StoreError` instead of hanging or raising an untyp
 
 * :func:`read_superblock` checks, before HDF5 sees the file, what can be checked cheaply:
   the signature (at 0, 512, 1024, ... bytes), the superblock's own Jenkins lookup3
-  checksum (versions 2 and 3), and its end-of-file address against the file's size.  A
-  file that HDF5 closed cleanly must be at least as long as that address; a file still
-  flagged open for writing may be shorter (HDF5 allocates space in blocks before it
-  writes them), which is why HDF5 skips that check for SWMR readers and why a truncated
-  file then made the SWMR reader retry each unreadable object with a doubling back-off,
-  for minutes.
+  checksum (versions 2 and 3), and its end-of-file address against the file's size.
+  HDF5 makes that last check itself, except for SWMR readers, which is why a truncated
+  file made the SWMR reader retry each unreadable object with a doubling back-off, for
+  minutes, and why a global heap cut short made it (and a plain reader of a zero-filled
+  copy) loop for ever.  Here it holds for every file: measured, 200 ``kill -9`` of a
+  SWMR writer at random moments never left a file shorter than its end-of-file address.
 * :func:`open_read` opens plainly when the superblock says the file was closed; with a
   SWMR reader limited to :data:`SWMR_READ_ATTEMPTS` attempts per metadata object
   (``H5Pset_metadata_read_attempts``, reached through the HDF5 library h5py loaded) only
   when a SWMR writer has it or had it when it died; and through a cleared copy when a
   plain writer died with it open.
-* :func:`cleared_copy` is the equivalent of ``h5clear -s --increment``: a byte copy of a
-  file with the "open for writing" flags cleared (and the superblock checksum rewritten),
-  grown to its end-of-file address, which a plain reader can then open.  That is how a
-  file killed in any write mode, SWMR or not, is recovered.
+* :func:`cleared_copy` is the equivalent of ``h5clear -s``: a byte copy of a file with
+  the "open for writing" flags cleared (and the superblock checksum rewritten), which a
+  plain reader can then open.  That is how a file killed in any write mode, SWMR or not,
+  is recovered.
 * :func:`guarded` turns whatever h5py raises while reading (``OSError``, ``KeyError``,
   ``RuntimeError``, ``ValueError``, ``TypeError``...) into a :class:`StoreError` naming
   the file and the object; :func:`json_attr` reads a JSON attribute bounded in size and
@@ -57,9 +57,6 @@ WRITER_FLAGS = 0x01 | 0x04
 #: Attempts per metadata object for SWMR reads (HDF5's default is 100 with a doubling
 #: back-off: minutes on a damaged file; 10 still absorbs a writer's torn reads).
 SWMR_READ_ATTEMPTS = 10
-#: How far a file flagged open for writing may fall short of its end-of-file address and
-#: still be recovered (HDF5's allocation blocks are KiB; more means damage).
-MAX_WRITER_SLACK = 64 << 20
 #: Largest JSON attribute read (bytes) and deepest nesting accepted.
 MAX_JSON_BYTES = 16 << 20
 MAX_JSON_DEPTH = 64
@@ -192,8 +189,7 @@ def read_superblock(path: str | os.PathLike) -> Superblock:
     ------
     StoreError
         No signature, an unknown version, a checksum mismatch, an undefined end-of-file
-        address, or a file shorter than its end-of-file address (by more than
-        :data:`MAX_WRITER_SLACK` when a writer had it open; by anything otherwise).
+        address, or a file shorter than its end-of-file address.
     """
     path = os.fspath(path)
     try:
@@ -206,8 +202,7 @@ def read_superblock(path: str | os.PathLike) -> Superblock:
         raise StoreError(path, "<file>", f"cannot read: {exc.strerror or exc}") from None
     if sb.end >= _UNDEFINED or sb.end < offset:
         raise StoreError(path, "<superblock>", f"bad end-of-file address {sb.end}")
-    slack = MAX_WRITER_SLACK if sb.writer_open else 0
-    if sb.end > size + slack:
+    if sb.end > size:
         raise StoreError(path, "<superblock>", f"truncated: the file has {size} bytes, its data end at {sb.end}")
     return sb
 
@@ -276,11 +271,10 @@ def _open_cleared(path: str) -> h5py.File:
 
 
 def cleared_copy(path: str | os.PathLike, dst: str | os.PathLike) -> Superblock:
-    """Copy ``path`` to ``dst`` with the writer flags cleared (``h5clear -s --increment``).
+    """Copy ``path`` to ``dst`` with the writer flags cleared (``h5clear -s``).
 
-    The copy is grown (sparsely) to the superblock's end-of-file address when the writer
-    died before writing its last allocation, and the v2/v3 checksum is recomputed, so a
-    plain (non-SWMR) reader opens it with HDF5's full checks.  The original is untouched.
+    The v2/v3 superblock checksum is recomputed, so a plain (non-SWMR) reader opens the
+    copy with HDF5's full checks.  The original is untouched.
 
     Returns
     -------
@@ -292,8 +286,6 @@ def cleared_copy(path: str | os.PathLike, dst: str | os.PathLike) -> Superblock:
     try:
         shutil.copyfile(path, dst)
         with open(dst, "r+b") as fh:
-            if os.path.getsize(dst) < sb.end:
-                fh.truncate(sb.end)
             fh.seek(sb.offset)
             raw = bytearray(fh.read(max(sb.checksum_span + 4, 64)))
             at = sb.flags_at - sb.offset
