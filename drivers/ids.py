@@ -60,7 +60,8 @@ class MessageIds:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        if isinstance(quarantine_s, bool) or not isinstance(quarantine_s, (int, float)) or not 0 <= quarantine_s < math.inf:
+        number = isinstance(quarantine_s, (int, float)) and not isinstance(quarantine_s, bool)
+        if not number or not 0 <= quarantine_s < math.inf:
             raise DriverError(f"id quarantine {quarantine_s!r} must be a finite number of seconds >= 0")
         if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= ID_COUNT:
             raise DriverError(f"id count {count!r} must be an integer in [1, {ID_COUNT}]")
@@ -83,7 +84,7 @@ class MessageIds:
             The id to send.
         flush : bool
             True when a line that arrived before the id's quarantine ended may still be
-            unread (the caller discards pending input, then calls :meth:`drained`).
+            unread: the caller discards pending input before sending.
         """
         msg_id = self._next
         free_at = self._sent_at[msg_id] + self.quarantine_s

@@ -167,7 +167,8 @@ def encode_request(req: Request) -> bytes:
         longer than :data:`MAX_LINE`.
     """
     address, axis, msg_id, command, args, checksum = req
-    head = f"{_bounded(address, 0, 99, 'address')} {_bounded(axis, 0, 9, 'axis')} {_bounded(msg_id, 0, MAX_ID, 'message id')}"
+    _bounded(msg_id, 0, MAX_ID, "message id")
+    head = f"{_bounded(address, 0, 99, 'address')} {_bounded(axis, 0, 9, 'axis')} {msg_id}"
     if command == "":
         if args:
             raise ProtocolError("a status poll (empty command) takes no arguments")

@@ -89,7 +89,10 @@ def test_known_frames():
 
 @pytest.mark.parametrize(
     "msg_id, request_text, reply_text",
-    [(0, "0", "00"), (7, "7", "07"), (99, "99", "99"), (100, "100", "100"), (12345, "12345", "12345"), (MAX_ID, "99999", "99999")],
+    [
+        (0, "0", "00"), (7, "7", "07"), (99, "99", "99"), (100, "100", "100"),
+        (12345, "12345", "12345"), (MAX_ID, "99999", "99999"),
+    ],
 )
 def test_message_ids_on_the_wire(msg_id, request_text, reply_text):
     """Requests write the id as it is, replies with at least two digits; both read 1-5 digits."""

@@ -28,7 +28,10 @@ LATE = dict(
     again=0.01, reset=0.001, stall=0.01, limit=0.01, saturate=0.01,
 )
 #: What a device fault may legitimately raise (the soak clears it and goes on).
-DEVICE_FAULTS = {"StallError", "LimitError", "NotHomedError", "DeviceResetError", "SaturationError", "DriverTimeoutError"}
+DEVICE_FAULTS = {
+    "StallError", "LimitError", "NotHomedError", "DeviceResetError", "SaturationError",
+    "DriverTimeoutError",  # five lost attempts in a row: a loaded machine's 0.05 s timeouts
+}
 
 
 @pytest.fixture
