@@ -124,6 +124,8 @@ class SoakReport:
             f"untyped errors  {_counts(self.untyped)}",
             "first errors" + "".join(f"\n  {e}" for e in self.error_examples),
             f"hangs           {self.hangs} (slowest operation {self.slowest_s:.2f} s)",
+            f"message ids     {self.driver['id waits']} waits for a free id ({self.driver['id wait ms']} ms), "
+            f"{self.driver['flushes']} input drains before reuse",
             f"drivers         {_counts(self.driver)}",
         ]
 
