@@ -8,6 +8,13 @@ returns every metric in one dict (what a study records).
 
 * :func:`cosine_weighted_rel_rmse`: E = ‖(f̂ - f) cosθi‖₂ / ‖f cosθi‖₂ over the pairs, the
   relative form of the cosine-weighted L2 metric of Ngan et al. 2005 (Sec. 4, Eq. 1).
+  On pairs uniform over the two whole hemispheres (:func:`hemisphere_pairs`) it is the
+  relative RMSE of f·cosθi.
+* :func:`error_concentration`: how many pairs carry 90 % of the squared error.  When a
+  handful do (a spike, e.g. the RGL ``cg_sunflower_rgb``), a uniform-pair figure depends on
+  whether the draw hit them; :func:`lobe_rel_rmse` then estimates the same quantity with
+  pairs importance-sampled around the specular direction (a defensive mixture: Hesterberg
+  1995; GGX half-vector sampling, Walter et al. 2007, Eqs. 35-36), stable across seeds.
 * :func:`log_rmse`: sqrt(mean (ln(f̂ + ε) - ln(f + ε))²), nats.
 * :func:`max_relative_error`: max |f̂ - f| / max(f, floor).
 * :func:`albedo_error`: max over incidences of |ρ̂(wi) - ρ(wi)| (directional albedo,
@@ -19,6 +26,10 @@ returns every metric in one dict (what a study records).
 References
 ----------
 A. Ngan, F. Durand, W. Matusik, "Experimental Analysis of BRDF Models", EGSR 2005.
+T. Hesterberg, "Weighted Average Importance Sampling and Defensive Mixture
+Distributions", Technometrics 37(2), 1995.
+B. Walter, S. Marschner, H. Li, K. Torrance, "Microfacet Models for Refraction through
+Rough Surfaces", EGSR 2007.
 """
 
 from __future__ import annotations
@@ -33,6 +44,10 @@ from sim.brdf.base import BRDF
 from tables.table import directional_albedo
 
 THETA_MAX = math.radians(80.0)
+HALF_PI = 0.5 * math.pi
+#: Below this share of pairs carrying 90 % of the squared error, a uniform-pair figure is
+#: called concentrated (unreliable across draws): read ``lobe_rel_rmse`` instead.
+CONCENTRATED_SHARE = 0.01
 
 
 def sample_pairs(n: int = 1 << 16, seed: int = 0, theta_max: float = THETA_MAX) -> tuple[NDArray, NDArray]:
@@ -46,6 +61,86 @@ def sample_pairs(n: int = 1 << 16, seed: int = 0, theta_max: float = THETA_MAX) 
         return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=-1)
 
     return cap(n), cap(n)
+
+
+def hemisphere_pairs(n: int = 1 << 16, seed: int = 0) -> tuple[NDArray, NDArray]:
+    """``n`` pairs, each direction uniform in solid angle over its whole hemisphere: (n, 3) x 2."""
+    return sample_pairs(n, seed, theta_max=HALF_PI)
+
+
+def error_concentration(f_ref: ArrayLike, f_test: ArrayLike, cos_i: ArrayLike, share: float = 0.9) -> int:
+    """Fewest pairs whose cosine-weighted squared errors sum to ``share`` of the total.
+
+    ``f_ref``, ``f_test``: (M, C); ``cos_i``: (M,).  0 when the error is 0.
+    """
+    f, g = np.asarray(f_ref, dtype=np.float64), np.asarray(f_test, dtype=np.float64)
+    w = np.asarray(cos_i, dtype=np.float64).reshape(-1, *([1] * (f.ndim - 1)))
+    sq = ((w * (g - f)) ** 2).reshape(f.shape[0], -1).sum(axis=1)
+    total = float(sq.sum())
+    if total <= 0.0:
+        return 0
+    ordered = np.cumsum(np.sort(sq)[::-1])
+    return int(np.searchsorted(ordered, share * total) + 1)
+
+
+#: Lobe widths (GGX α) of the importance-sampling mixture, and the uniform share kept.
+LOBE_ALPHAS = (0.01, 0.05, 0.2)
+UNIFORM_SHARE = 0.25
+
+
+def _ggx_pdf_h(cos_h: NDArray, alpha: float) -> NDArray:
+    """GGX D(h) cosθh (the density of h in solid angle; Walter et al. 2007, Eq. 33)."""
+    c2 = np.clip(cos_h, 1e-12, 1.0) ** 2
+    a2 = alpha * alpha
+    return a2 * cos_h / (math.pi * (c2 * (a2 - 1.0) + 1.0) ** 2)
+
+
+def lobe_pairs(n: int = 1 << 16, seed: int = 0, alphas: Sequence[float] = LOBE_ALPHAS,
+               uniform_share: float = UNIFORM_SHARE) -> tuple[NDArray, NDArray, NDArray]:
+    """Pairs for importance-sampled error estimates: wi uniform on the hemisphere, wo from a
+    defensive mixture (uniform with probability ``uniform_share``, else reflected about a
+    GGX half vector of one of ``alphas``).
+
+    Returns
+    -------
+    wi, wo : (n, 3)
+        wo may lie below the horizon (every BRDF is 0 there; its weight is 0).
+    weight : (n,)
+        Uniform-hemisphere density over the mixture density of wo, so that
+        ``mean(weight * h(wi, wo))`` estimates the uniform-pair mean of any ``h``
+        (``mean(weight)`` estimates 1).
+    """
+    rng = np.random.default_rng(seed)
+    wi, uniform_wo = hemisphere_pairs(n, int(rng.integers(1 << 31)))
+    xi, phi = rng.random(n), rng.uniform(0.0, 2.0 * math.pi, n)
+    alpha = np.asarray(alphas, dtype=np.float64)[rng.integers(len(alphas), size=n)]
+    tan2 = alpha * alpha * xi / np.maximum(1.0 - xi, 1e-300)
+    cos_h = 1.0 / np.sqrt(1.0 + tan2)
+    sin_h = np.sqrt(np.maximum(1.0 - cos_h * cos_h, 0.0))
+    h = np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=-1)
+    lobe_wo = 2.0 * np.sum(wi * h, axis=-1, keepdims=True) * h - wi
+    wo = np.where((rng.random(n) < uniform_share)[:, None], uniform_wo, lobe_wo)
+    half = wi + wo
+    half /= np.maximum(np.linalg.norm(half, axis=-1, keepdims=True), 1e-300)
+    jac = 4.0 * np.maximum(np.abs(np.sum(wo * half, axis=-1)), 1e-12)
+    lobes = sum(_ggx_pdf_h(np.abs(half[:, 2]), a) for a in alphas) / (len(alphas) * jac)
+    density = uniform_share / (2.0 * math.pi) + (1.0 - uniform_share) * lobes
+    return wi, wo, np.where(wo[:, 2] > 0.0, (1.0 / (2.0 * math.pi)) / density, 0.0)
+
+
+def lobe_rel_rmse(ref: BRDF, test: BRDF, n: int = 1 << 16, seed: int = 0) -> float:
+    """Relative RMSE of f·cosθi over the two hemispheres, estimated with :func:`lobe_pairs`.
+
+    The ratio sqrt(Σ w (f̂ - f)² cos²θi / Σ w f² cos²θi) (dimensionless) estimates the same
+    quantity as :func:`cosine_weighted_rel_rmse` on :func:`hemisphere_pairs`, with far less
+    variance where the error sits in a narrow lobe.
+    """
+    wi, wo, weight = lobe_pairs(n, seed)
+    f, g = ref.eval(wi, wo), test.eval(wi, wo)
+    w = (weight * wi[:, 2] ** 2)[:, None]
+    den = float(np.sum(w * f * f))
+    num = float(np.sum(w * (g - f) ** 2))
+    return math.sqrt(num / den) if den > 0.0 else (0.0 if num == 0.0 else math.inf)
 
 
 def cosine_weighted_rel_rmse(f_ref: ArrayLike, f_test: ArrayLike, cos_i: ArrayLike) -> float:
@@ -118,16 +213,29 @@ def compare(ref: BRDF, test: BRDF, n: int = 1 << 16, seed: int = 0, albedo: bool
             images: bool = False) -> dict[str, float]:
     """Every value metric of ``test`` against ``ref`` on :func:`sample_pairs` (n pairs, seed).
 
+    ``ref`` is the truth: the sample itself (its model, or the measured file's reader),
+    never a table resampled from it.
+
     Returns
     -------
     dict
-        ``cos_rel_rmse``, ``log_rmse``, ``max_rel_error``, with ``albedo`` ``albedo_error``,
-        and with ``images`` the point-light ``image_rmse`` and ``psnr_db`` of :func:`image_error`.
+        ``cos_rel_rmse`` (θ < 80° caps), ``log_rmse``, ``max_rel_error``; over the whole
+        hemispheres ``hemi_rel_rmse`` (uniform pairs), ``pairs_90`` (share of those pairs
+        carrying 90 % of its squared error), ``concentrated`` (1.0 when that share is under
+        :data:`CONCENTRATED_SHARE`: the uniform figure is unreliable) and ``lobe_rel_rmse``
+        (:func:`lobe_rel_rmse`, stable across seeds); with ``albedo`` ``albedo_error``, and
+        with ``images`` the point-light ``image_rmse`` and ``psnr_db`` of :func:`image_error`.
     """
     wi, wo = sample_pairs(n, seed)
     f, g = ref.eval(wi, wo), test.eval(wi, wo)
     out = {"cos_rel_rmse": cosine_weighted_rel_rmse(f, g, wi[:, 2]), "log_rmse": log_rmse(f, g),
            "max_rel_error": max_relative_error(f, g)}
+    wi, wo = hemisphere_pairs(n, seed + 1)
+    f, g = ref.eval(wi, wo), test.eval(wi, wo)
+    share = error_concentration(f, g, wi[:, 2]) / n
+    out.update({"hemi_rel_rmse": cosine_weighted_rel_rmse(f, g, wi[:, 2]), "pairs_90": share,
+                "concentrated": float(0.0 < share < CONCENTRATED_SHARE),
+                "lobe_rel_rmse": lobe_rel_rmse(ref, test, n, seed + 2)})
     if albedo:
         out["albedo_error"] = albedo_error(ref, test)
     if images:

@@ -64,7 +64,8 @@ def test_sample_pairs_cover_the_80_degree_caps_uniformly():
 def test_compare_reports_every_metric_and_zero_for_identical_models():
     m = Microfacet(Distribution("ggx", 0.3, 0.3))
     same = compare(m, m, n=2000)
-    assert set(same) == {"cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error"}
+    assert set(same) == {"cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error", "hemi_rel_rmse",
+                         "pairs_90", "concentrated", "lobe_rel_rmse"}
     assert all(v == 0.0 for v in same.values())
     other = compare(m, Lambertian(0.5), n=2000, albedo=False)
     assert other["cos_rel_rmse"] > 0.1 and "albedo_error" not in other
@@ -82,3 +83,67 @@ def test_image_error_of_a_model_against_itself_and_a_darker_one():
     img = render_point_light(full, size=16)
     assert err["image_rmse"] == pytest.approx(0.5 * np.sqrt(np.mean(img ** 2)), rel=1e-12)
     assert err["psnr_db"] == pytest.approx(20 * math.log10(img.max() / err["image_rmse"]), rel=1e-12)
+
+
+# -- errors over the whole hemispheres, their concentration, and the lobe estimate (issue 13) --
+
+def _gold(alpha: float):
+    from sim.brdf import from_spec
+
+    return from_spec({"model": "microfacet", "distribution": "ggx", "alpha": alpha,
+                      "fresnel": {"conductor": {"material": "Au"}}})
+
+
+def test_lobe_pair_weights_estimate_one_and_are_zero_below_the_horizon():
+    from tables.metrics import lobe_pairs
+
+    wi, wo, weight = lobe_pairs(1 << 18, seed=3)
+    assert abs(weight.mean() - 1.0) < 0.01
+    assert np.all(weight[wo[:, 2] <= 0.0] == 0.0) and np.all(weight >= 0.0) and np.all(np.isfinite(weight))
+    assert np.allclose(np.linalg.norm(wi, axis=1), 1.0) and np.allclose(np.linalg.norm(wo, axis=1), 1.0)
+
+
+def test_lobe_estimate_agrees_with_many_uniform_pairs_on_a_smooth_difference():
+    from tables.metrics import hemisphere_pairs, lobe_rel_rmse
+
+    ref, test = _gold(0.5), _gold(0.6)
+    num = den = 0.0
+    for seed in range(4):  # 4M uniform pairs (0.2371 with 16M)
+        wi, wo = hemisphere_pairs(1 << 20, 100 + seed)
+        f, g = ref.eval(wi, wo), test.eval(wi, wo)
+        num += float(np.sum(wi[:, 2:3] ** 2 * (g - f) ** 2))
+        den += float(np.sum(wi[:, 2:3] ** 2 * f * f))
+    assert lobe_rel_rmse(ref, test, 1 << 16, seed=0) == pytest.approx((num / den) ** 0.5, rel=0.02)
+
+
+def test_lobe_estimate_of_a_spike_matches_sixteen_million_uniform_pairs():
+    from tables.metrics import lobe_rel_rmse
+
+    # Reference: 0.4572, from 16 x 2^20 uniform hemisphere pairs (seeds 100-115); 4M uniform
+    # pairs still scatter by several percent here, 64K by +-15 %.
+    assert lobe_rel_rmse(_gold(0.02), _gold(0.03), 1 << 16, seed=0) == pytest.approx(0.4572, rel=0.02)
+
+
+def test_a_spike_makes_uniform_pairs_unreliable_and_the_lobe_estimate_stays_within_ten_percent():
+    from tables.metrics import compare
+
+    ref, test = _gold(0.02), _gold(0.03)
+    runs = [compare(ref, test, n=1 << 15, seed=s, albedo=False) for s in range(4)]
+    lobe = [r["lobe_rel_rmse"] for r in runs]
+    assert max(lobe) / min(lobe) < 1.1
+    assert all(r["concentrated"] == 1.0 and 0.0 < r["pairs_90"] < 0.01 for r in runs)
+    smooth = compare(_gold(0.5), _gold(0.6), n=1 << 15, seed=0, albedo=False)
+    assert smooth["concentrated"] == 0.0 and smooth["pairs_90"] > 0.05
+
+
+def test_error_concentration_counts_the_pairs_that_carry_the_error():
+    from tables.metrics import error_concentration
+
+    f = np.ones((100, 3))
+    g = f.copy()
+    assert error_concentration(f, g, np.ones(100)) == 0
+    g[:3] += 10.0  # three pairs carry it all
+    g[3:] += 0.01
+    assert error_concentration(f, g, np.ones(100)) == 3
+    g = f + 0.5  # spread evenly: 90 of 100
+    assert error_concentration(f, g, np.ones(100)) == 90
