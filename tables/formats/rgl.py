@@ -162,7 +162,8 @@ class RGLMaterial(BRDF):
         self.isotropic = phi.size <= 2
         self.reduction = 0 if self.isotropic else int(round(2 * math.pi / (phi[-1] - phi[0])))
         self.jacobian = bool(f["jacobian"].data[0])
-        self.is_reciprocal = False
+        self.is_reciprocal = False  # measured: never reciprocal within its own noise
+        self.is_isotropic = self.isotropic  # as the file says
         self._phi, self._theta = phi, theta
         self._setup_grids(spectra)
         self.valid = self._unpack_valid()
