@@ -27,10 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.brdf.base import BRDF
-from tables.errors import FormatError
+from tables.errors import FormatError, GridError
 from tables.formats._io import file_size, read_array, read_exact
-from tables.formats._rgl_kernels import build_cdfs, rgl_eval_rows
+from tables.warped import WarpedTable, WarpGrid
 
 MAGIC = b"tensor_file\x00"
 DTYPES = {1: "<u1", 2: "<i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<u8", 8: "<i8",
@@ -116,8 +115,8 @@ def _check_grid(path, name, shape, lead):
         raise FormatError(path, name, f"shape {shape} must start with {tuple(lead)} and have >= 2 nodes per 2-D axis")
 
 
-class RGLMaterial(BRDF):
-    """An RGL-EPFL measured material (``*_rgb.bsdf`` or ``*_spec.bsdf``) as a BRDF.
+class RGLMaterial(WarpedTable):
+    """An RGL-EPFL measured material (``*_rgb.bsdf`` or ``*_spec.bsdf``): a :class:`WarpedTable` read from a file.
 
     Parameters
     ----------
@@ -129,8 +128,8 @@ class RGLMaterial(BRDF):
     fields : dict of str -> TensorField
         Every field of the file, as read.
     description : str
-    valid : ndarray of bool, shape like ``luminance`` (or None)
-        The unpacked per-sample validity bitmask.
+    valid : ndarray of bool, shape like ``luminance``
+        The unpacked per-sample validity bitmask (all True when the file has none).
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
@@ -154,44 +153,26 @@ class RGLMaterial(BRDF):
         _check_grid(path, "sigma", f["sigma"].shape, ())
         if f["jacobian"].shape != (1,):
             raise FormatError(path, "jacobian", f"expected shape (1,); got {f['jacobian'].shape}")
-        self.wavelengths_nm = tuple(float(w) for w in _require(path, f, "wavelengths", 1)) if spectral else None
-        self.channels = int(spectra.shape[2])
-        if spectral and len(self.wavelengths_nm) != self.channels:
-            raise FormatError(path, "wavelengths", f"{len(self.wavelengths_nm)} values for {self.channels} channels")
-        self.description = bytes(f["description"].data).decode("utf-8", "replace") if "description" in f else ""
-        self.isotropic = phi.size <= 2
-        self.reduction = 0 if self.isotropic else int(round(2 * math.pi / (phi[-1] - phi[0])))
-        self.jacobian = bool(f["jacobian"].data[0])
-        self.is_reciprocal = False  # measured: never reciprocal within its own noise
-        self.is_isotropic = self.isotropic  # as the file says
-        self._phi, self._theta = phi, theta
-        self._setup_grids(spectra)
-        self.valid = self._unpack_valid()
+        wavelengths = tuple(float(w) for w in _require(path, f, "wavelengths", 1)) if spectral else None
+        if spectral and len(wavelengths) != spectra.shape[2]:
+            raise FormatError(path, "wavelengths", f"{len(wavelengths)} values for {spectra.shape[2]} channels")
+        description = bytes(f["description"].data).decode("utf-8", "replace") if "description" in f else ""
+        node_shape = lead + spectra.shape[3:]
+        lum = f["luminance"].data if "luminance" in f else None
+        if lum is not None and lum.shape != node_shape:
+            raise FormatError(path, "luminance", f"shape {lum.shape} does not match the {key} nodes {node_shape}")
+        try:
+            grid = WarpGrid(theta, phi, f["ndf"].data, f["sigma"].data, f["vndf"].data, spectra.shape[3:])
+            super().__init__(grid, spectra, jacobian=bool(f["jacobian"].data[0]), luminance=lum,
+                             valid=self._unpack_valid(node_shape), wavelengths_nm=wavelengths,
+                             description=description, provenance={"source": self.path})
+        except GridError as exc:
+            raise FormatError(path, "<structure>", str(exc)) from None
 
-    def _setup_grids(self, spectra: NDArray) -> None:
+    def _unpack_valid(self, shape: tuple[int, ...]) -> NDArray[np.bool_] | None:
         f = self.fields
-        self._ndf = np.ascontiguousarray(f["ndf"].data, dtype=np.float64).reshape(1, -1)
-        self._ndf_hw = f["ndf"].shape
-        self._sigma = np.ascontiguousarray(f["sigma"].data, dtype=np.float64).reshape(1, -1)
-        self._sigma_hw = f["sigma"].shape
-        vndf = f["vndf"].data
-        vh, vw = vndf.shape[2:]
-        raw = np.ascontiguousarray(vndf, dtype=np.float64).reshape(-1, vh * vw)
-        self._vndf = np.empty_like(raw)
-        self._marg = np.empty((raw.shape[0], vh))
-        self._cond = np.empty_like(raw)
-        build_cdfs(raw, vh, vw, self._vndf, self._marg, self._cond)
-        self._vndf_hw = (vh, vw)
-        sh, sw = spectra.shape[3:]
-        per_channel = np.moveaxis(spectra.astype(np.float64), 2, 0)  # (C, n_phi, n_theta, sh, sw)
-        self._spectra = np.ascontiguousarray(per_channel.reshape(self.channels, -1, sh * sw))
-        self._spectra_hw = (sh, sw)
-
-    def _unpack_valid(self) -> NDArray[np.bool_] | None:
-        f = self.fields
-        if "valid" not in f or "luminance" not in f:
+        if "valid" not in f:
             return None
-        shape = f["luminance"].shape
         bits = np.unpackbits(f["valid"].data.astype(np.uint8), bitorder="little")
         n = math.prod(shape)
         if bits.size < n:
@@ -200,11 +181,6 @@ class RGLMaterial(BRDF):
 
     def __repr__(self) -> str:
         return f"RGLMaterial({os.path.basename(self.path)!r}, {self.description!r}, channels={self.channels})"
-
-    def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
-        rgl_eval_rows(wi, wo, self.isotropic, self.reduction, self.jacobian, self._phi, self._theta,
-                      self._ndf, *self._ndf_hw, self._sigma, *self._sigma_hw, self._vndf, self._marg,
-                      self._cond, *self._vndf_hw, self._spectra, *self._spectra_hw, out)
 
 
 def read_rgl(path: str | os.PathLike) -> RGLMaterial:
