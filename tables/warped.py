@@ -410,7 +410,12 @@ class WarpedTable(BRDF):
 
     @property
     def isotropic(self) -> bool:
-        """True when the incident grid has one (or two) azimuths."""
+        """True when the incident grid has one (or two) azimuths (the format's rule)."""
+        return self.grid.isotropic
+
+    @property
+    def is_isotropic(self) -> bool:
+        """Declared isotropy: as the grid (or the file) says.  Reciprocity is never declared."""
         return self.grid.isotropic
 
     @property
