@@ -15,6 +15,9 @@ s and linear across θi/φi; when ``jacobian`` is set it is multiplied by D(h)/(
 the tabulated NDF D and projected area σ (Eq. 4 and Sec. 6).  The product is f_r·cos θo
 (the renderer convention of the database); :meth:`RGLMaterial.eval` divides by cos θo, so it
 returns f_r in 1/sr without the cosine, as the DESIGN requires.
+
+:class:`RGLMaterial` is a :class:`tables.warped.WarpedTable` read from a file, and
+:func:`write_rgl` (from :mod:`tables.formats.rgl_write`) writes any WarpedTable back.
 """
 
 from __future__ import annotations
@@ -29,11 +32,11 @@ from numpy.typing import NDArray
 
 from tables.errors import FormatError, GridError
 from tables.formats._io import file_size, read_array, read_exact
+from tables.formats.rgl_write import DTYPES, MAGIC, write_rgl
 from tables.warped import WarpedTable, WarpGrid
 
-MAGIC = b"tensor_file\x00"
-DTYPES = {1: "<u1", 2: "<i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<u8", 8: "<i8",
-          9: "<f2", 10: "<f4", 11: "<f8"}
+__all__ = ["RGLMaterial", "TensorField", "read_rgl", "read_tensor_file", "write_rgl", "MAGIC", "DTYPES"]
+
 MAX_FIELDS = 1024
 MAX_NDIM = 8
 REQUIRED = ("theta_i", "phi_i", "ndf", "sigma", "vndf", "jacobian")
