@@ -301,7 +301,8 @@ class WarpedTable(BRDF):
         The parameterization.
     values : array_like, shape (P, T, C, sh, sw)
         Stored values at the unit-square nodes: f_r cos θo, divided by D(h)/(4 σ(wi)) when
-        ``jacobian`` (dimensionless then; 1/sr otherwise).  Must be finite.
+        ``jacobian`` (dimensionless then; 1/sr otherwise).  Must be finite.  Copied: the
+        attribute ``values`` is a view of the array :meth:`eval` reads.
     jacobian : bool
         Whether values are divided by the warp's density (the database's files: yes).
     luminance : array_like, shape (P, T, sh, sw), optional
@@ -333,8 +334,10 @@ class WarpedTable(BRDF):
             raise GridError(f"values must have shape {lead} + (C,) + {grid.resolution}; got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise GridError(f"values must be finite; {int(np.sum(~np.isfinite(v)))} are not")
-        self.grid, self.values, self.jacobian = grid, np.ascontiguousarray(v), bool(jacobian)
-        self.channels = int(v.shape[2])
+        self.grid, self.jacobian, self.channels = grid, bool(jacobian), int(v.shape[2])
+        # one copy, (C, P·T, sh·sw) as the kernel reads it; ``values`` is a view of it
+        self._spectra = np.array(np.moveaxis(v, 2, 0), order="C").reshape(self.channels, lead[0] * lead[1], -1)
+        self.values = np.moveaxis(self._spectra.reshape((self.channels,) + lead + grid.resolution), 0, 2)
         self.wavelengths_nm = None if wavelengths_nm is None else tuple(float(w) for w in wavelengths_nm)
         if self.wavelengths_nm is not None and len(self.wavelengths_nm) != self.channels:
             raise GridError(f"{len(self.wavelengths_nm)} wavelengths for {self.channels} channels")
@@ -342,7 +345,6 @@ class WarpedTable(BRDF):
         self.luminance = self._node_array("luminance", luminance, node_shape, np.float64)
         self.valid = self._node_array("valid", valid, node_shape, bool)
         self.description, self.provenance = str(description), dict(provenance or {})
-        self._spectra = np.ascontiguousarray(np.moveaxis(self.values, 2, 0).reshape(self.channels, lead[0] * lead[1], -1))
 
     def _node_array(self, name: str, arr: ArrayLike | None, shape: tuple[int, ...], dtype: type) -> NDArray:
         if arr is None:
