@@ -15,6 +15,7 @@ from tables.store import CampaignReader, CampaignStore, new_batch, reading_dtype
 from tables.gridding import grid, samples_from_readings
 from tables.formats.merl import read_merl, write_merl
 from tables.formats.rgl import RGLMaterial, read_rgl
+from tables.warped import WarpedTable, WarpGrid
 from tables.formats.astm import read_astm
 
 #: Marker that this is the gonio project's `tables` package, not PyTables.
@@ -27,4 +28,5 @@ __all__ = [
     "FILTERS", "TableFile", "open", "read_table", "save",
     "CampaignStore", "CampaignReader", "new_batch", "reading_dtype", "grid", "samples_from_readings",
     "read_merl", "write_merl", "RGLMaterial", "read_rgl", "read_astm",
+    "WarpedTable", "WarpGrid",
 ]
