@@ -12,7 +12,10 @@ sampling density also divides by).
   direction, the outgoing direction wo = 2 (wi·h) h - wi of the sampled half vector h, and
   the factor D(h) / (4 σ(wi)) the format multiplies stored values by (Sec. 6);
 * :func:`ndf_quadrature` and :func:`projected_area` integrate a tabulated NDF:
-  ∫ D(h) cos θh dωh (which must be 1) and σ(w) = ∫ D(h) max(0, h·w) dωh (Sec. 4).
+  ∫ D(h) cos θh dωh (which must be 1) and σ(w) = ∫ D(h) max(0, h·w) dωh (Sec. 4);
+  :func:`sigma_table` and :func:`vndf_table` tabulate σ and the visible NDF;
+* :func:`check_ndf` refuses an NDF a warp cannot be built from, :func:`model_ndf` samples a
+  microfacet model's D, :func:`recover_ndf` recovers D from retro-reflection (Sec. 4).
 """
 
 from __future__ import annotations
@@ -20,12 +23,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from sim.brdf.base import BRDF
+from sim.brdf.microfacet import Distribution
 from sim.numerics import JIT, njit, prange
+from tables.errors import TableError
 from tables.formats._rgl_kernels import blend, warp_eval
 
 HALF_PI = 0.5 * math.pi
+#: |∫ D(h) cos θh dωh - 1| allowed for a tabulated NDF a warp is built from.
+NDF_TOLERANCE = 1e-3
+#: Polar angle at which a node on the horizon (θ = π/2) is measured: f_r is 0 on the horizon
+#: itself by convention, so the slice (or NDF node) takes its limit from above.
+GRAZING = 0.5 * math.pi - 1e-6
 
 
 @njit(inline="always", **JIT)
@@ -210,3 +221,87 @@ def vndf_table(ndf: NDArray, sigma: NDArray, theta_i: NDArray, phi_i: NDArray, i
             wi = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
             out[p, t] = d.reshape(shape) * np.maximum(h @ wi, 0.0) * jac / g[p * theta_i.size + t]
     return out
+
+
+def check_ndf(ndf: ArrayLike, isotropic: bool = True) -> NDArray[np.float64]:
+    """Validate a tabulated NDF for building a warp; returns it as float64 (H, W).
+
+    Parameters
+    ----------
+    ndf : array_like, shape (H, W)
+        D in 1/sr at unit coordinates (u_x = j/(W-1) along θh, u_y = k/(H-1) along φh).
+    isotropic : bool
+        The warp will be isotropic (one φi): D must then not depend on φh.
+
+    Raises
+    ------
+    TableError
+        D is not finite, is zero or negative at a node (the warp's density D/(4σ) would
+        vanish there and the stored values divide by it), depends on φh for an isotropic
+        warp, or ∫ D(h) cos θh dωh differs from 1 by more than :data:`NDF_TOLERANCE`.
+    """
+    d = np.asarray(ndf, dtype=np.float64)
+    if d.ndim != 2 or min(d.shape) < 2:
+        raise TableError(f"NDF must be a 2-D grid (n_phi_h, n_theta_h) with >= 2 nodes per axis; got shape {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise TableError("NDF contains non-finite values")
+    if np.any(d <= 0.0):
+        k, j = (int(i) for i in np.argwhere(d <= 0.0)[0])
+        theta = math.degrees((j / (d.shape[1] - 1)) ** 2 * 0.5 * math.pi)
+        raise TableError(f"NDF is {d[k, j]:g} (not > 0) at node [{k}, {j}] (θh = {theta:.3f}°): "
+                         "the warp's density D/(4σ) would vanish there")
+    if isotropic and np.max(np.abs(d - d[:1])) > 1e-9 * np.max(d):
+        raise TableError("NDF depends on φh but the warp is isotropic (one φi node)")
+    h, a = ndf_quadrature(d)
+    total = float(a @ h[:, 2])
+    if abs(total - 1.0) > NDF_TOLERANCE:
+        raise TableError(f"NDF integrates to ∫ D cos θh dω = {total:.6f}, not 1 within {NDF_TOLERANCE:g}")
+    return np.ascontiguousarray(d)
+
+
+def model_ndf(distribution: Distribution, shape: tuple[int, int]) -> NDArray[np.float64]:
+    """A microfacet distribution's D (1/sr) at the nodes of a (n_phi_h, n_theta_h) unit grid.
+
+    The node values are scaled so that their bilinear interpolant integrates to 1 (sampled
+    at 128 nodes, GGX α = 0.05 integrates to 1.0015): the scale cancels in D/(4σ) and in
+    the normalized VNDF, so it changes no evaluation, and the table's NDF stays normalized.
+    """
+    return normalized_ndf(distribution.D(unit_to_direction(node_units(*shape))))
+
+
+def normalized_ndf(d: NDArray) -> NDArray[np.float64]:
+    """d / ∫ d cos θh dω (the quadrature of :func:`tables._warped_kernels.ndf_quadrature`)."""
+    h, a = ndf_quadrature(d)
+    return d / float(a @ h[:, 2])
+
+
+def recover_ndf(brdf: BRDF, shape: tuple[int, int], tolerance: float = 1e-7, iterations: int = 200) -> NDArray[np.float64]:
+    """The NDF of a BRDF from its retro-reflection, by power iteration (Dupuy & Jakob 2018, Sec. 4).
+
+    For a microfacet BRDF seen in retro-reflection (wi = wo = w, so h = w and shadowing is
+    masking), f(w, w) = F D(w) G1(w) / (4 cos²θ) with G1(w) = cos θ / σ(w) (Heitz 2014, Eq. 7),
+    so D(w) ∝ f(w, w) cos θ σ(w): D is the eigenvector of a positive linear operator (σ is
+    linear in D), found by iterating D ← f cos θ σ[D] and normalizing ∫ D cos θh dω = 1.
+    Retro-reflection is taken at the nodes of the NDF grid (nodes on the horizon at
+    :data:`GRAZING`); the channels are averaged (D is shared by all of them).
+
+    Returns
+    -------
+    ndarray, shape ``shape``, 1/sr
+    """
+    u = node_units(*shape)
+    theta = np.minimum(np.square(u[..., 0]) * 0.5 * math.pi, GRAZING)
+    w = unit_to_direction(np.stack([np.sqrt(theta / (0.5 * math.pi)), u[..., 1]], -1)).reshape(-1, 3)
+    g = brdf.eval(w, w).mean(axis=-1) * w[:, 2]
+    if not np.all(np.isfinite(g)) or not np.any(g > 0.0):
+        raise TableError(f"retro-reflection of {brdf!r} is not finite and positive: cannot recover an NDF")
+    d, sigma = normalized_ndf(g.reshape(shape)), np.empty(w.shape[0])
+    for _ in range(iterations):
+        h, a = ndf_quadrature(d)
+        projected_area(h, a, w, sigma)
+        new = normalized_ndf((g * sigma).reshape(shape))
+        done = np.max(np.abs(new - d)) <= tolerance * np.max(new)
+        d = new
+        if done:
+            break
+    return d
