@@ -116,7 +116,7 @@ def usable_ndf(d: np.ndarray, label: str) -> np.ndarray:
     try:
         return check_ndf(d)
     except TableError as exc:
-        print(f"  {label} refused: {exc}; zeros floored at 1e-4 of the peak and renormalized")
+        print(f"  {label} refused: {exc}; renormalized (zeros, if any, floored at 1e-4 of the peak) below")
     d = np.where(d > 0.0, d, 1e-4 * d.max())
     h, a = ndf_quadrature(d)
     return d / float(a @ h[:, 2])

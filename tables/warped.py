@@ -173,9 +173,10 @@ def luminance(values: NDArray, wavelengths_nm: Sequence[float] | None) -> NDArra
     """Luminance of stored values (P, T, C, sh, sw) -> (P, T, sh, sw).
 
     RGB (C = 3, no wavelengths): Rec. 709 Y = 0.2126 R + 0.7152 G + 0.0722 B.  Spectral: the
-    mean weighted by the CIE 1931 ȳ(λ) of the two-lobe fit of Wyman, Sloan & Shirley 2013
-    ("Simple Analytic Approximations to the CIE XYZ Color Matching Functions", JCGT 2(2),
-    Eq. 2) at the channels' wavelengths.  One channel: the value itself.
+    mean weighted by the CIE 1931 ȳ(λ) at the channels' wavelengths (λ in nm), taken from the
+    piecewise-Gaussian multi-lobe fit of Wyman, Sloan & Shirley 2013 ("Simple Analytic
+    Approximations to the CIE XYZ Color Matching Functions", JCGT 2(2)); the weights are
+    normalized to sum 1, so a flat spectrum keeps its value.  One channel: the value itself.
     """
     c = values.shape[2]
     if wavelengths_nm is not None and c > 1:

@@ -88,6 +88,7 @@ def test_check_ndf_refuses_bad_ndfs():
         WarpGrid.from_ndf(zero)
     with pytest.raises(TableError, match="integrates to .* not 1 within 0.001"):
         WarpGrid.from_ndf(good * (1.0 + 2 * NDF_TOLERANCE))
+    assert WarpGrid.from_ndf(good * (1.0 + 0.5 * NDF_TOLERANCE), resolution=4, vndf_resolution=8).slices == (1, 8)
     nan = good.copy()
     nan[1, 3] = np.nan
     with pytest.raises(TableError, match="non-finite"):
