@@ -14,6 +14,7 @@ codec          what is stored                                      claimed error
 ``lowrank``    rank-r SVD factors of ln(f + ε)                     ``log_bound()`` RMS (nats)
 ``pca``        k coefficients on a shared Nielsen 2015 basis       none claimed (measured)
 ``fit``        GGX / Cook-Torrance / Lafortune parameters          none claimed (measured)
+``factored``   1-D D, F, G, G' tables per lobe (Bagher et al. 2016)  residual by region (fit)
 =============  ==================================================  ===========================
 """
 
@@ -26,6 +27,7 @@ import h5py
 
 from tables.codecs.base import EncodedTable
 from tables.codecs.errors import CodecError, CodecFormatError, FitError
+from tables.codecs.factored import FactoredBRDF, encode_factored, factored_from_brdf, factored_from_readings
 from tables.codecs.fit import FitTable, encode_fit
 from tables.codecs.lossless import LosslessTable, encode_lossless
 from tables.codecs.lowrank import LowRankTable, encode_lowrank
@@ -35,11 +37,11 @@ from tables.codecs.quantize import QuantizedTable, encode_quantized
 #: Encoder of each codec name.
 ENCODERS: dict[str, Callable[..., EncodedTable]] = {
     "lossless": encode_lossless, "quantized": encode_quantized, "lowrank": encode_lowrank,
-    "pca": encode_pca, "fit": encode_fit,
+    "pca": encode_pca, "fit": encode_fit, "factored": encode_factored,
 }
 #: Encoded-table class of each codec name (what :func:`load` dispatches on).
 CLASSES: dict[str, type[EncodedTable]] = {
-    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable)
+    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable, FactoredBRDF)
 }
 
 
@@ -72,5 +74,6 @@ __all__ = [
     "encode", "load", "ENCODERS", "CLASSES", "EncodedTable", "CodecError", "CodecFormatError", "FitError",
     "LosslessTable", "QuantizedTable", "LowRankTable", "PCATable", "PCABasis", "FitTable",
     "encode_lossless", "encode_quantized", "encode_lowrank", "encode_pca", "encode_fit",
-    "build_basis", "training_brdfs",
+    "build_basis", "training_brdfs", "FactoredBRDF", "encode_factored", "factored_from_brdf",
+    "factored_from_readings",
 ]

@@ -1,0 +1,524 @@
+"""Weighted alternating least squares for the factored microfacet model.
+
+The model (Bagher, Snyder & Nowrouzezahrai 2016, Eq. 1, with a detector-side G' and
+several lobes) is, per channel c,
+
+    f_c = ρd_c/π + Σ_l D_lc(θh) F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo),
+
+each factor a 1-D table with linear interpolation (:mod:`._factored_kernels`).  With all
+factors but one fixed, f is linear in that factor's node values, so each step is a linear
+least-squares problem (the alternating scheme of Bagher et al. 2016, Sec. 4, who fit in
+log space; here the weights make it a relative-error fit):
+
+    min Σ_m,c W_mc (f̂_mc - f_mc)² + λ Σ_k (v_max/v̄_k)² (v_{k-1} - 2 v_k + v_{k+1})²,  v >= 0,
+
+with W_mc = w_m / (f_mc + ε_c)², w_m the sample's weight (cos²θi times its importance
+weight, the measure of :func:`tables.metrics.cosine_weighted_rel_rmse`), ε_c = ``eps``
+times the channel's median value (ε -> ∞ is the cosine-weighted L2 metric itself, ε -> 0
+a relative / log-like error), and a smoothness penalty on second differences weighted by (v_max / v̄_k)², v̄ the previous
+iterate (a curvature relative to the local value, so a sharp peak is not flattened and a
+low tail is smooth in log terms), scaled by the mean diagonal of the data term so
+``smooth`` is dimensionless.  Positivity is
+exact: each step is a non-negative least-squares problem (Lawson-Hanson ``nnls`` on the
+Cholesky factor of the normal equations).  Lobes are added one at a time (each new lobe
+starts from the D that best explains what the previous ones left), so they do not start
+symmetric; the ρd term is solved together with the D tables.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.linalg import cho_factor, solve_triangular
+from scipy.optimize import nnls
+
+from tables.codecs._factored_kernels import HALF_PI, angles_rows, hat_rows
+from tables.codecs.errors import FitError
+
+#: Factor tables and the angle each is a function of (columns of :func:`angles_rows`).
+KINDS = ("D", "F", "G", "Gp")
+AXES = ("theta_h", "theta_d", "theta_i", "theta_o")
+
+
+@dataclass
+class Factors:
+    """The factor tables of a fitted model.
+
+    Attributes
+    ----------
+    rho_d : ndarray (C,)
+        Diffuse albedo per channel (f gains ρd/π, 1/sr).
+    tables : list of 4 ndarrays (L, C or 1, n_k)
+        D (1/sr), F, G, G' node values per lobe (a channel axis of 1 is shared).  When
+        ``reciprocal`` the last entry is the same array as the third.
+    warp : ndarray (L, 4)
+        Warp exponent p of each lobe's D, F, G and G' axes.
+    reciprocal : bool
+        G' is G: f(wi, wo) = f(wo, wi) exactly.
+    """
+
+    rho_d: NDArray[np.float64]
+    tables: list[NDArray[np.float64]]
+    warp: NDArray[np.float64]
+    reciprocal: bool = False
+
+    @property
+    def lobes(self) -> int:
+        return int(self.tables[0].shape[0])
+
+    def slot_table(self) -> tuple[int, int, int, int]:
+        """Which table serves each of the 4 angle slots (θh, θd, θi, θo)."""
+        return (0, 1, 2, 2) if self.reciprocal else (0, 1, 2, 3)
+
+
+@dataclass
+class FitData:
+    """Samples of a fit: angles (M, 4), targets f (M, C) in 1/sr, sample weights w (M,)."""
+
+    angles: NDArray[np.float64]
+    f: NDArray[np.float64]
+    w: NDArray[np.float64]
+    geo: NDArray[np.float64] = field(init=False)  #: 1/(4 cosθi cosθo), (M,)
+    _hats: dict = field(init=False, default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        self.geo = 0.25 / (np.cos(self.angles[:, 2]) * np.cos(self.angles[:, 3]))
+
+    def hats(self, slot: int, p: float, n: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """:func:`hats` of angle column ``slot``, cached by (slot, p, n)."""
+        key = (slot, float(p), int(n))
+        if key not in self._hats:
+            self._hats[key] = hats(self.angles[:, slot], p, n)
+        return self._hats[key]
+
+
+def angles_of(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
+    """(θh, θd, θi, θo) of direction rows (M, 3), (M, 3) -> (M, 4), radians."""
+    out = np.empty((wi.shape[0], 4))
+    angles_rows(np.ascontiguousarray(wi, dtype=np.float64), np.ascontiguousarray(wo, dtype=np.float64), out)
+    return out
+
+
+def hats(theta: NDArray, p: float, n: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Node index and weight of every θ on n nodes with warp exponent p (see ``hat``)."""
+    k, t = np.empty(theta.shape[0], dtype=np.int64), np.empty(theta.shape[0])
+    hat_rows(np.ascontiguousarray(theta), float(p), int(n), k, t)
+    return k, t
+
+
+def node_angles(n: int, p: float) -> NDArray[np.float64]:
+    """Physical angles (rad) of n nodes uniform in u = (θ/(π/2))^p: θ_k = (π/2) (k/(n-1))^(1/p)."""
+    return HALF_PI * np.linspace(0.0, 1.0, n) ** (1.0 / p)
+
+
+def _slot_values(data: FitData, fac: Factors, slot: int) -> NDArray[np.float64]:
+    """Factor values of one angle slot at every sample: (L, C or 1, M)."""
+    table = fac.tables[fac.slot_table()[slot]]
+    out = np.empty(table.shape[:2] + (data.angles.shape[0],))
+    for lobe in range(fac.lobes):
+        k, t = data.hats(slot, fac.warp[lobe, slot], table.shape[2])
+        out[lobe] = (1.0 - t) * table[lobe][:, k] + t * table[lobe][:, k + 1]
+    return out
+
+
+def slot_values(data: FitData, fac: Factors) -> list[NDArray[np.float64]]:
+    """:func:`_slot_values` of the 4 slots (refreshed by :func:`update_table` as it goes)."""
+    return [_slot_values(data, fac, s) for s in range(4)]
+
+
+def model_values(data: FitData, fac: Factors, active: int | None = None,
+                 values: list[NDArray] | None = None) -> NDArray[np.float64]:
+    """f̂ at the samples (M, C) using the first ``active`` lobes (all by default)."""
+    active = fac.lobes if active is None else active
+    values = slot_values(data, fac) if values is None else values
+    prod = np.ones((active, 1, data.angles.shape[0]))
+    for slot in range(4):
+        prod = prod * values[slot][:active]
+    spec = prod.sum(axis=0).T * data.geo[:, None] if active else 0.0
+    return fac.rho_d[None, :] / math.pi + spec
+
+
+def weights(data: FitData, eps: float) -> NDArray[np.float64]:
+    """W_mc = w_m / (f_mc + ε_c)², ε_c = eps x median positive f of channel c (module docstring)."""
+    scale = np.array([np.median(col[col > 0]) if np.any(col > 0) else 1.0 for col in data.f.T])
+    if math.isinf(eps):
+        return data.w[:, None] / scale[None, :] ** 2
+    return data.w[:, None] / (data.f + eps * scale[None, :]) ** 2
+
+
+def cost(data: FitData, fac: Factors, W: NDArray, active: int | None = None,
+         values: list[NDArray] | None = None) -> float:
+    """Σ W (f̂ - f)² / Σ W f²: the relative weighted residual of the fit (dimensionless)."""
+    r = model_values(data, fac, active, values) - data.f
+    return float(np.sum(W * r * r) / np.sum(W * data.f * data.f))
+
+
+def _second_difference(n: int) -> NDArray[np.float64]:
+    """The (n - 2, n) second-difference matrix."""
+    delta = np.zeros((n - 2, n))
+    rows = np.arange(n - 2)
+    delta[rows, rows], delta[rows, rows + 1], delta[rows, rows + 2] = 1.0, -2.0, 1.0
+    return delta
+
+
+def _smoothness(prev: NDArray, n: int) -> NDArray[np.float64]:
+    """Δᵀ diag((v_max/v̄)²) Δ of one factor row (n,): second differences relative to the
+    previous values v̄ (floored at 1e-3 v_max); plain second differences while v̄ is all 0."""
+    top = float(np.max(np.abs(prev)))
+    rel = top / np.maximum(np.abs(prev[1:-1]), 1e-3 * top) if top > 0.0 else np.ones(n - 2)
+    delta = _second_difference(n)
+    return (delta.T * rel ** 2) @ delta
+
+
+def _nnls_normal(H: NDArray, b: NDArray, what: str) -> NDArray[np.float64]:
+    """argmin_{x >= 0} xᵀHx - 2 bᵀx through the Cholesky factor of H (H = RᵀR)."""
+    ridge = 1e-12 * max(float(np.trace(H)) / H.shape[0], 1e-300)
+    for _ in range(6):
+        try:
+            R, _lower = cho_factor(H + ridge * np.eye(H.shape[0]), lower=False)
+            break
+        except np.linalg.LinAlgError:
+            ridge *= 1e3
+    else:
+        raise FitError(f"the normal equations of {what} are not positive definite")
+    R = np.triu(R)
+    rhs = solve_triangular(R, b, trans="T")
+    x, _ = nnls(R, rhs, maxiter=50 * H.shape[0])
+    if not np.all(np.isfinite(x)):
+        raise FitError(f"{what}: the solve returned non-finite node values")
+    return x
+
+
+def _accumulate(H: NDArray, b: NDArray, entries: list[tuple[NDArray, NDArray]], y: NDArray, w: NDArray) -> None:
+    """Add Σ_rows w a aᵀ to H and Σ_rows w y a to b, each design row a given by its
+    nonzero entries (column index array, value array), one pair per entry position
+    (repeated columns add up).  One sparse product: cost ~ rows x entries²."""
+    m, size = y.shape[0], H.shape[0]
+    cols = np.concatenate([c for c, _ in entries])
+    vals = np.concatenate([v for _, v in entries])
+    A = sp.csr_matrix((vals, (np.tile(np.arange(m), len(entries)), cols)), shape=(m, size))
+    Aw = A.multiply(w[:, None]).tocsr()
+    H += (A.T @ Aw).toarray()
+    b += Aw.T @ y
+
+
+def _normal_equations(data, fac, W, table, active, group, values):
+    """H (P, P) and b (P,) of one table's update for one channel group (P = active·n, plus
+    C ρd columns for D): rows per channel and per angle slot the table serves."""
+    slots = [s for s in range(4) if fac.slot_table()[s] == table]
+    n, channels = fac.tables[table].shape[2], data.f.shape[1]
+    size = active * n + (channels if table == 0 else 0)
+    H, b = np.zeros((size, size)), np.zeros(size)
+    m = data.angles.shape[0]
+    for c in group:
+        for s in slots:
+            coef = np.broadcast_to(data.geo, (active, m))
+            for other in range(4):
+                if other != s:
+                    v = values[other]
+                    coef = coef * v[:active, min(c, v.shape[1] - 1)]
+            entries = []
+            for lobe in range(active):
+                k, t = data.hats(s, fac.warp[lobe, s], n)
+                entries += [(lobe * n + k, coef[lobe] * (1.0 - t)), (lobe * n + k + 1, coef[lobe] * t)]
+            y = data.f[:, c]
+            if table == 0:  # ρd_c joins the D update
+                entries.append((np.full(m, active * n + c), np.full(m, 1.0 / math.pi)))
+            else:
+                y = y - fac.rho_d[c] / math.pi
+            _accumulate(H, b, entries, y, W[:, c] / len(slots))
+    return H, b
+
+
+def update_table(data: FitData, fac: Factors, W: NDArray, table: int, active: int, smooth: float,
+                 values: list[NDArray]) -> None:
+    """Solve one factor table (and ρd with D) for its best non-negative values, in place;
+    ``values`` (:func:`slot_values`) is refreshed for the slots the table serves."""
+    tab = fac.tables[table]
+    n, channels = tab.shape[2], data.f.shape[1]
+    groups = [[c] for c in range(channels)] if tab.shape[1] == channels and channels > 1 else [list(range(channels))]
+    for g, group in enumerate(groups):
+        H, b = _normal_equations(data, fac, W, table, active, group, values)
+        lam = smooth * float(np.trace(H)) / H.shape[0]
+        for lobe in range(active):
+            sl = slice(lobe * n, (lobe + 1) * n)
+            H[sl, sl] += lam * _smoothness(tab[lobe, g], n)
+        x = _nnls_normal(H, b, f"factor {KINDS[table]} (channel group {g})")
+        tab[:active, g] = x[: active * n].reshape(active, n)
+        if table == 0:
+            fac.rho_d[group] = x[active * n:][group]
+    _check_table(fac, table)
+    for s in range(4):
+        if fac.slot_table()[s] == table:
+            values[s] = _slot_values(data, fac, s)
+
+
+def _check_table(fac: Factors, table: int) -> None:
+    tab = fac.tables[table]
+    if not np.all(np.isfinite(tab)) or np.any(tab < 0.0):
+        raise FitError(f"factor {KINDS[table]} went non-finite or negative during the fit")
+
+
+def normalize(fac: Factors, active: int) -> None:
+    """Fix the scale gauge: F, G, G' have their largest node = 1 per lobe; D takes the scale."""
+    for table in sorted(set(fac.slot_table()[1:])):
+        for lobe in range(active):
+            top = float(np.max(fac.tables[table][lobe]))
+            if top > 0.0:
+                fac.tables[table][lobe] /= top
+                power = 2 if fac.reciprocal and table == 2 else 1
+                fac.tables[0][lobe] *= top ** power
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Shape and regularization of a fit (see :func:`tables.codecs.factored.fit_readings`)."""
+
+    lobes: int = 1
+    nodes: tuple[int, int, int, int] = (90, 32, 32, 32)
+    per_channel: tuple[bool, bool, bool, bool] = (True, True, False, False)
+    reciprocal: bool = False
+    warp_h: float | str = "auto"
+    eps: float = 1.0
+    smooth: float = 1e-6
+    iterations: int = 10
+    polish: int = 30
+    tol: float = 1e-5
+
+
+def _initial(channels: int, opts: FitOptions) -> Factors:
+    """F = G = G' = 1, D = 0, ρd = 0; warps: √ on θh (or ``warp_h``), identity elsewhere."""
+    lobes = opts.lobes
+    tables = [np.ones((lobes, channels if pc else 1, n)) for n, pc in zip(opts.nodes, opts.per_channel)]
+    tables[0][:] = 0.0
+    p_h = 0.5 if opts.warp_h == "auto" else float(opts.warp_h)
+    warp = np.tile([p_h, 1.0, 1.0, 1.0], (lobes, 1))
+    if opts.reciprocal:
+        tables[3] = tables[2]
+    return Factors(np.zeros(channels), tables, warp, opts.reciprocal)
+
+
+def half_width(d_row: NDArray, p: float) -> float:
+    """θ (rad) where a D table (n,) on warp p first falls to half its largest value."""
+    theta = node_angles(d_row.size, p)
+    fine = np.linspace(0.0, HALF_PI, 2048)
+    k, t = hats(fine, p, d_row.size)
+    d = (1.0 - t) * d_row[k] + t * d_row[k + 1]
+    top = int(np.argmax(d))
+    below = np.nonzero(d[top:] <= 0.5 * d[top])[0]
+    return float(fine[top + below[0]]) if below.size else float(theta[-1])
+
+
+def lobe_warp(width: float) -> float:
+    """Warp exponent putting a quarter of the θh nodes within two half-widths of the peak:
+    (2 θ½ / (π/2))^p = 1/4, clipped to [0.2, 1] (p = 1/2 for θ½ = 0.05 rad); rounded to a
+    float16 value, so that it is stored exactly at either precision."""
+    x = min(max(2.0 * width / HALF_PI, 1e-6), 0.99)
+    return float(np.float16(np.clip(math.log(0.25) / math.log(x), 0.2, 1.0)))
+
+
+def _rewarp(fac: Factors, lobe: int, p: float) -> None:
+    """Move lobe ``lobe``'s D to warp p: its values interpolated at the new nodes."""
+    row = fac.tables[0][lobe]
+    new = node_angles(row.shape[1], p)
+    k, t = hats(new, fac.warp[lobe, 0], row.shape[1])
+    fac.tables[0][lobe] = (1.0 - t) * row[:, k] + t * row[:, k + 1]
+    fac.warp[lobe, 0] = p
+
+
+def _state(fac: Factors) -> list[NDArray]:
+    """Copies of every array a sweep changes (ρd and the distinct tables)."""
+    return [fac.rho_d.copy()] + [t.copy() for t in fac.tables[: 3 if fac.reciprocal else 4]]
+
+
+def _set_state(fac: Factors, state: list[NDArray]) -> None:
+    fac.rho_d[:] = state[0]
+    for tab, new in zip(fac.tables, state[1:]):
+        tab[:] = new
+
+
+def _extrapolate(data, fac, W, active, prev, current, step):
+    """Try x + step (x - x_prev) (clipped at 0): kept, and the cost returned, when it is lower.
+
+    The line search of CP-ALS (Bro 1998, Sec. 4.3; Rajih, Comon & Harshman 2008, "Enhanced
+    line search"), which crosses the long flat valleys ("swamps") of alternating least
+    squares in a few sweeps instead of hundreds.
+    """
+    base = cost(data, fac, W, active)
+    _set_state(fac, [np.maximum(c + step * (c - p), 0.0) for p, c in zip(prev, current)])
+    normalize(fac, active)
+    trial = cost(data, fac, W, active)
+    if np.isfinite(trial) and trial < base:
+        return trial
+    _set_state(fac, current)
+    return None
+
+
+def _sweeps(data: FitData, fac: Factors, W: NDArray, active: int, opts: FitOptions) -> list[float]:
+    """ALS sweeps with line search until the cost improves by less than ``tol`` (relative)."""
+    tables = [0, 1, 2] + ([] if opts.reciprocal else [3])
+    history = [cost(data, fac, W, active)]
+    step = 1.0
+    for _ in range(opts.iterations):
+        prev = _state(fac)
+        values = slot_values(data, fac)
+        for table in tables:
+            update_table(data, fac, W, table, active, opts.smooth, values)
+        normalize(fac, active)
+        now = cost(data, fac, W, active)
+        if len(history) > 1 and math.isfinite(now):
+            better = _extrapolate(data, fac, W, active, prev, _state(fac), step)
+            now, step = (better, min(step * 2.0, 64.0)) if better is not None else (now, max(step / 4.0, 0.25))
+        history.append(now)
+        if not math.isfinite(history[-1]) or history[-1] > 10.0 * history[0] + 1.0:
+            raise FitError(f"the fit diverged: cost {history[0]:.3g} -> {history[-1]:.3g} after "
+                           f"{len(history) - 1} sweeps")
+        if history[-2] - history[-1] <= opts.tol * history[-2]:
+            break
+    return history
+
+
+def _columns(fac: Factors, active: int) -> tuple[dict[int, int], int]:
+    """Column offset of each distinct table in the joint system, and where ρd starts."""
+    offsets, pos = {}, 0
+    for table in sorted(set(fac.slot_table())):
+        offsets[table] = pos
+        pos += active * fac.tables[table].shape[1] * fac.tables[table].shape[2]
+    return offsets, pos
+
+
+def _joint_system(data, fac, W, active, values):
+    """Gauss-Newton H = JᵀWJ and b = -JᵀWr over every node in log parameters (z = ln v;
+    ∂f/∂z = v ∂f/∂v) and ρd (linear), with r = f̂ - f."""
+    offsets, size = _columns(fac, active)
+    channels, m = data.f.shape[1], data.angles.shape[0]
+    H, b = np.zeros((size + channels,) * 2), np.zeros(size + channels)
+    r = model_values(data, fac, active, values) - data.f
+    for c in range(channels):
+        entries = []
+        for s in range(4):
+            table = fac.slot_table()[s]
+            tab = fac.tables[table]
+            n, ck = tab.shape[2], min(c, tab.shape[1] - 1)
+            coef = np.broadcast_to(data.geo, (active, m))
+            for other in range(4):
+                if other != s:
+                    coef = coef * values[other][:active, min(c, values[other].shape[1] - 1)]
+            for lobe in range(active):
+                k, t = data.hats(s, fac.warp[lobe, s], n)
+                col, v = offsets[table] + (lobe * tab.shape[1] + ck) * n, tab[lobe, ck]
+                entries += [(col + k, coef[lobe] * (1.0 - t) * v[k]), (col + k + 1, coef[lobe] * t * v[k + 1])]
+        entries.append((np.full(m, size + c), np.full(m, 1.0 / math.pi)))
+        _accumulate(H, b, entries, -r[:, c], W[:, c])
+    return H, b, size
+
+
+def _log_rows(fac: Factors, active: int) -> list[tuple[int, NDArray]]:
+    """(column offset, view) of every table row (lobe, channel group) in the joint system."""
+    offsets, _ = _columns(fac, active)
+    return [(offsets[t] + (lobe * fac.tables[t].shape[1] + g) * fac.tables[t].shape[2], fac.tables[t][lobe, g])
+            for t in offsets for lobe in range(active) for g in range(fac.tables[t].shape[1])]
+
+
+def _penalty(fac: Factors, active: int) -> float:
+    """Σ ‖Δ ln v‖² over every table row (the log-space smoothness of the polish)."""
+    return float(sum(np.sum(np.diff(np.log(row), 2) ** 2) for _, row in _log_rows(fac, active)))
+
+
+def polish(data: FitData, fac: Factors, W: NDArray, active: int, opts: FitOptions) -> list[float]:
+    """Levenberg-Marquardt on every node at once, in log parameters (Marquardt 1963).
+
+    Alternating least squares crawls along the near-gauge valleys of this model (ln G +=
+    a cosθ, ln F -= 2a cosθd, ln D nearly compensating, since cosθi + cosθo = 2 cosθh cosθd),
+    which a joint Gauss-Newton step crosses at once.  The smoothness prior becomes λ ‖Δ ln v‖²;
+    v = e^z stays positive; a rejected step raises the damping μ (x10), an accepted one lowers it (/3).
+    """
+    floor = [(col, row) for col, row in _log_rows(fac, active)]
+    for _, row in floor:
+        row[:] = np.maximum(row, 1e-9 * max(float(row.max()), 1e-300))
+    norm = float(np.sum(W * data.f ** 2))
+    mu, history = 1e-9, []
+    for _ in range(opts.polish):
+        values = slot_values(data, fac)
+        H, b, size = _joint_system(data, fac, W, active, values)
+        lam = opts.smooth * float(np.trace(H)) / H.shape[0]
+        for col, row in _log_rows(fac, active):
+            delta = _second_difference(row.size)
+            sl = slice(col, col + row.size)
+            H[sl, sl] += lam * delta.T @ delta
+            b[sl] -= lam * delta.T @ (delta @ np.log(row))
+        objective = cost(data, fac, W, active, values) + lam * _penalty(fac, active) / norm
+        history.append(objective)
+        saved = _state(fac)
+        for _attempt in range(8):
+            damping = mu * (np.diag(H) + 1e-9 * float(np.trace(H)) / H.shape[0])
+            step = np.linalg.solve(H + np.diag(damping), b)
+            if not np.all(np.isfinite(step)):
+                raise FitError("the polish step of the fit is non-finite")
+            for col, row in _log_rows(fac, active):
+                row *= np.exp(np.clip(step[col:col + row.size], -2.0, 2.0))
+            fac.rho_d[:] = np.maximum(fac.rho_d + step[size:], 0.0)
+            normalize(fac, active)
+            trial = cost(data, fac, W, active) + lam * _penalty(fac, active) / norm
+            if np.isfinite(trial) and trial < objective:
+                mu = max(mu / 3.0, 1e-12)
+                break
+            _set_state(fac, saved)
+            mu *= 10.0
+        else:
+            break
+        if objective - trial <= opts.tol * objective:
+            break
+    for table in range(4):
+        _check_table(fac, table)
+    return history
+
+
+def fit_factors(data: FitData, opts: FitOptions) -> tuple[Factors, list[float]]:
+    """Fit the factors to the samples (module docstring); returns them and the cost history.
+
+    Raises
+    ------
+    FitError
+        A solve failed, a factor went negative or non-finite, or the cost diverged.
+    """
+    W = weights(data, opts.eps)
+    fac = _initial(data.f.shape[1], opts)
+    history: list[float] = []
+    for active in range(1, opts.lobes + 1):
+        update_table(data, fac, W, 0, active, opts.smooth, slot_values(data, fac))  # the new lobe's D
+        if opts.warp_h == "auto":  # a few sweeps on the √ warp measure the lobe, then its own warp
+            history += _sweeps(data, fac, W, active, replace(opts, iterations=min(opts.iterations, 4)))
+            lobe = active - 1
+            _rewarp(fac, lobe, lobe_warp(half_width(fac.tables[0][lobe].max(axis=0), fac.warp[lobe, 0])))
+        history += _sweeps(data, fac, W, active, opts)
+        history += polish(data, fac, W, active, opts)
+    return fac, history
+
+
+#: Regions of :func:`region_residuals`: name -> predicate on the angles (M, 4) in radians.
+REGIONS = {
+    "specular (θh < 10°)": lambda a: a[:, 0] < math.radians(10.0),
+    "glossy (10° ≤ θh < 30°)": lambda a: (a[:, 0] >= math.radians(10.0)) & (a[:, 0] < math.radians(30.0)),
+    "off-specular (θh ≥ 30°)": lambda a: a[:, 0] >= math.radians(30.0),
+    "grazing (θi or θo ≥ 70°)": lambda a: np.maximum(a[:, 2], a[:, 3]) >= math.radians(70.0),
+}
+
+
+def region_residuals(data: FitData, fac: Factors) -> dict[str, float]:
+    """Cosine-weighted relative RMS residual of the fit per region (and ``all``).
+
+    Each is ‖(f̂ - f) cosθi‖ / ‖f cosθi‖ under the samples' weights (the metric of
+    :func:`tables.metrics.cosine_weighted_rel_rmse`), restricted to the region.
+    """
+    r = model_values(data, fac) - data.f
+    out = {}
+    for name, pick in {"all": lambda a: np.ones(a.shape[0], bool), **REGIONS}.items():
+        sel = pick(data.angles)
+        den = float(np.sum(data.w[sel, None] * data.f[sel] ** 2))
+        out[name] = math.sqrt(float(np.sum(data.w[sel, None] * r[sel] ** 2)) / den) if den > 0 else 0.0
+    return out

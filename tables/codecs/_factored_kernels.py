@@ -1,0 +1,128 @@
+"""Numba kernels of the factored microfacet codec (:mod:`tables.codecs.factored`).
+
+Every factor is a 1-D table on an angle θ ∈ [0, π/2] (θh, θd, θi or θo), with nodes
+uniform in the warped coordinate u = (θ / (π/2))^p and linear interpolation in u; p = 1/2 is
+the square-root warp of the MERL layout (Matusik et al. 2003) and of Bagher et al. 2016
+(Sec. 4), a smaller p crowds more nodes into a sharp lobe.
+
+Angles of a pair are taken with ``atan2`` of a sine-like and a cosine-like length, so they
+keep full relative precision at 0 and π/2:
+
+* θi, θo: atan2(|w_xy|, w_z);
+* θh: the same on the unnormalized s = wi + wo (the half vector is s / |s|);
+* θd: the angle between wi and h is half the angle between wi and wo, so
+  θd = atan2(|wi - wo|, |wi + wo|) (both lengths are 2 sin θd and 2 cos θd).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.numerics import JIT, njit, prange
+
+HALF_PI = 0.5 * math.pi
+#: Floor of cosθi and cosθo in the 1/(4 cosθi cosθo) of the specular term: keeps f finite
+#: for directions within 1e-7 rad of the horizon (where every factor table is extrapolated).
+COS_FLOOR = 1e-7
+#: Largest value eval returns (float64's largest finite number): never Inf.
+F_MAX = float(np.finfo(np.float64).max)
+
+
+@njit(inline="always", **JIT)
+def pair_angles(ix, iy, iz, ox, oy, oz):
+    """(θh, θd, θi, θo) in radians of one direction pair (see the module docstring)."""
+    sx, sy, sz = ix + ox, iy + oy, iz + oz
+    dx, dy, dz = ix - ox, iy - oy, iz - oz
+    theta_h = math.atan2(math.sqrt(sx * sx + sy * sy), sz)
+    theta_d = math.atan2(math.sqrt(dx * dx + dy * dy + dz * dz), math.sqrt(sx * sx + sy * sy + sz * sz))
+    theta_i = math.atan2(math.sqrt(ix * ix + iy * iy), iz)
+    theta_o = math.atan2(math.sqrt(ox * ox + oy * oy), oz)
+    return theta_h, theta_d, theta_i, theta_o
+
+
+@njit(inline="always", **JIT)
+def hat(theta, p, n):
+    """Node index k and weight t of θ on n nodes uniform in u = (θ/(π/2))^p.
+
+    The factor's value is ``(1 - t) v[k] + t v[k + 1]``; θ outside [0, π/2] takes the edge
+    node (the factor is constant past its ends).  Needs n >= 2.
+    """
+    x = min(max(theta / HALF_PI, 0.0), 1.0)
+    u = math.exp(p * math.log(x)) if x > 0.0 else 0.0
+    pos = u * (n - 1)
+    k = min(int(pos), n - 2)
+    return k, pos - k
+
+
+@njit(parallel=True, **JIT)
+def angles_rows(wi, wo, out):
+    """out[r] = (θh, θd, θi, θo) of rows (M, 3), (M, 3) -> (M, 4)."""
+    for r in prange(wi.shape[0]):
+        th, td, ti, to = pair_angles(wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2])
+        out[r, 0] = th
+        out[r, 1] = td
+        out[r, 2] = ti
+        out[r, 3] = to
+
+
+@njit(inline="always", **JIT)
+def _lerp(table, lobe, c, k, t):
+    return (1.0 - t) * table[lobe, c, k] + t * table[lobe, c, k + 1]
+
+
+@njit(parallel=True, **JIT)
+def factored_rows(wi, wo, rho_d, d, f, g, gp, warp, out):
+    """f_r of the factored model at rows (M, 3), (M, 3) into out (M, C), 1/sr.
+
+    f_c = ρd_c/π + Σ_l D_lc(θh) F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo)
+    (Bagher et al. 2016, Eq. 1, with a G' of its own for the detector side).
+
+    Parameters
+    ----------
+    rho_d : (C,)
+        Diffuse albedo per channel.
+    d, f, g, gp : (L, C or 1, n) float64
+        Factor tables per lobe (a channel axis of length 1 is shared by every channel).
+    warp : (L, 4)
+        Warp exponent p of the D, F, G and G' axes of each lobe.
+    """
+    lobes, channels = d.shape[0], out.shape[1]
+    nd, nf, ng, ngp = d.shape[2], f.shape[2], g.shape[2], gp.shape[2]
+    inv_pi = 1.0 / math.pi
+    for r in prange(wi.shape[0]):
+        ix, iy, iz, ox, oy, oz = wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2]
+        if not (iz > 0.0 and oz > 0.0):
+            for c in range(channels):
+                out[r, c] = 0.0
+            continue
+        th, td, ti, to = pair_angles(ix, iy, iz, ox, oy, oz)
+        geo = 0.25 / (max(iz, COS_FLOOR) * max(oz, COS_FLOOR))
+        for c in range(channels):
+            out[r, c] = rho_d[c] * inv_pi
+        for lobe in range(lobes):
+            kd, tdw = hat(th, warp[lobe, 0], nd)
+            kf, tfw = hat(td, warp[lobe, 1], nf)
+            kg, tgw = hat(ti, warp[lobe, 2], ng)
+            kp, tpw = hat(to, warp[lobe, 3], ngp)
+            for c in range(channels):
+                cd = c if d.shape[1] > 1 else 0
+                cf = c if f.shape[1] > 1 else 0
+                cg = c if g.shape[1] > 1 else 0
+                cp = c if gp.shape[1] > 1 else 0
+                # (G G') as one product, so swapping wi and wo with G' = G is bit-exact
+                v = (_lerp(d, lobe, cd, kd, tdw) * _lerp(f, lobe, cf, kf, tfw)) * (
+                    _lerp(g, lobe, cg, kg, tgw) * _lerp(gp, lobe, cp, kp, tpw))
+                out[r, c] += v * geo
+        for c in range(channels):
+            out[r, c] = min(out[r, c], F_MAX)
+
+
+@njit(**JIT)
+def hat_rows(theta, p, n, k_out, t_out):
+    """:func:`hat` over an array: θ (M,) -> node indices k_out (M,) int64 and weights t_out (M,)."""
+    for r in range(theta.shape[0]):
+        k, t = hat(theta[r], p, n)
+        k_out[r] = k
+        t_out[r] = t
