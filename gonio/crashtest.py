@@ -1,8 +1,9 @@
 """The ``kill -9`` harness: kill ``gonio run`` at seeded moments, resume, compare with a clean run.
 
-For one campaign file, :func:`kill_and_resume` runs the campaign once uninterrupted (the
-reference), then for each of ``moments`` seeded instants spread uniformly over the
-reference's wall time (start-up, acquisition, gridding, the error against truth, the EXR
+For one campaign file, :func:`kill_and_resume` runs the campaign uninterrupted (the
+reference; ``parallel`` copies at once, which must agree bit for bit, timed under the
+same load as the killed runs), then for each of ``moments`` seeded instants spread
+uniformly over the reference's wall time (start-up, acquisition, gridding, the error against truth, the EXR
 preview, the final compaction) it
 
 1. starts ``gonio run`` in a forked child (a fresh process state, the imports shared),
@@ -24,6 +25,7 @@ from __future__ import annotations
 import os
 import pathlib
 import random
+import re
 import shutil
 import signal
 import time
@@ -31,6 +33,13 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+
+#: A bound per driver call far above any stall of a loaded machine: a timeout would retry a
+#: reading (new noise draws), which is recovery working, not a difference from the reference.
+SLOW_MACHINE = "\n[instrument]\ntimeout_s = 10.0\n"
+#: The example campaigns the harness kills, with the grid sizes that keep one run short.
+EXAMPLES = (("half_diff.toml", "half_diff.h5", {"n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}),
+            ("grid_reduced.toml", "grid_reduced.h5", {}))
 
 #: Log fields compared bit for bit (``t_wall`` is wall time; ``batch``, ``batch_rows`` depend on the cut).
 LOG_FIELDS = ("seq", "commanded", "actual", "value", "uncertainty", "range", "flags", "t_instrument")
@@ -64,6 +73,21 @@ class Report:
         for o in self.outcomes:
             out[o.phase] = out.get(o.phase, 0) + 1
         return out
+
+
+def shrunk_example(example: str, sizes: dict[str, int], folder: pathlib.Path) -> pathlib.Path:
+    """Copy ``examples/<example>`` into ``folder`` with its grid ``sizes`` set and
+    :data:`SLOW_MACHINE` appended; returns the copy's path."""
+    text = (pathlib.Path(__file__).resolve().parents[1] / "examples" / example).read_text()
+    for key, n in sizes.items():
+        text, count = re.subn(rf"^{key} = \d+", f"{key} = {n}", text, flags=re.M)
+        if count != 1:
+            raise ValueError(f"{example}: no single '{key} = N' line to set")
+    if "[instrument]" in text:
+        raise ValueError(f"{example} has its own [instrument] table")
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / example).write_text(text + SLOW_MACHINE)
+    return folder / example
 
 
 def _child(argv: list[str], workdir: pathlib.Path) -> int:
@@ -191,14 +215,19 @@ def kill_and_resume(campaign: pathlib.Path, output: str, table: str, moments: in
     timeout_s : bound on every child
     """
     campaign = pathlib.Path(campaign)
-    ref_dir = scratch / "reference"
-    shutil.copytree(campaign.parent, ref_dir, dirs_exist_ok=True)
-    t0 = time.monotonic()
-    code = _wait(_child(["run", campaign.name], ref_dir), timeout_s)
+    ref_dirs = [scratch / f"reference{k}" for k in range(parallel)]
+    for ref_dir in ref_dirs:
+        shutil.copytree(campaign.parent, ref_dir, dirs_exist_ok=True)
+    t0 = time.monotonic()  # timed ``parallel`` at once, as the killed runs go, so the moments span them
+    pids = [_child(["run", campaign.name], ref_dir) for ref_dir in ref_dirs]
+    codes = [_wait(pid, timeout_s) for pid in pids]
     report = Report(campaign.name, time.monotonic() - t0)
-    if code != 0:
-        raise RuntimeError(f"the reference run of {campaign} failed with exit status {code}")
-    reference = _snapshot(ref_dir / output, table)
+    if any(code != 0 for code in codes):
+        raise RuntimeError(f"a reference run of {campaign} failed with exit status {codes}")
+    reference = _snapshot(ref_dirs[0] / output, table)
+    for other in ref_dirs[1:]:
+        if same(reference, _snapshot(other / output, table)):
+            raise RuntimeError(f"two uninterrupted runs of {campaign} differ: the campaign is not reproducible")
     rng = random.Random(seed)
     killed = _kill_all([rng.uniform(0.0, 1.05 * report.reference_s) for _ in range(moments)],
                        campaign, output, scratch, parallel)

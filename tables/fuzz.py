@@ -89,6 +89,10 @@ def mutants(seeds: list[pathlib.Path], count: int, folder: pathlib.Path, seed: i
     return out
 
 
+#: The probe deadline the commands use for files from elsewhere (see :mod:`gonio.commands`).
+PROBE_S = 2.0
+
+
 def read_everything(path: str) -> None:
     """Read a file as the commands do: every table to its last value, every log row."""
     import numpy as np
@@ -97,12 +101,12 @@ def read_everything(path: str) -> None:
     from tables.store import CampaignReader
 
     if path.endswith((".h5", ".hdf5")):
-        with tables.open(path) as tf:
+        with tables.open(path, timeout_s=PROBE_S) as tf:
             for name in tf:
                 t = tf[name]
                 np.asarray(t.values).sum()
         try:
-            reader = CampaignReader(path)
+            reader = CampaignReader(path, timeout_s=PROBE_S)
         except tables.TableError as exc:
             if "missing the measurement log" in str(exc):
                 return  # a table file
@@ -121,7 +125,13 @@ def read_everything(path: str) -> None:
 def _worker() -> None:
     """Read paths from stdin, one a line; answer ``ok``, ``typed <Error>`` or ``untyped <Error> <msg>``."""
     import tables
+    import tables.formats.astm  # noqa: F401 - imported before the first case is timed
+    import tables.formats.merl  # noqa: F401
+    import tables.formats.rgl  # noqa: F401
+    import tables.store  # noqa: F401
 
+    sys.stdout.write('"ready"\n')
+    sys.stdout.flush()
     for line in sys.stdin:
         path = line.rstrip("\n")
         try:
@@ -147,9 +157,13 @@ class FuzzReport:
 
 
 def _start(root: str) -> subprocess.Popen:
+    """A worker that has finished its imports (so no case is charged with them)."""
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, "-c", "from tables.fuzz import _worker; _worker()"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, bufsize=1)
+    worker = subprocess.Popen([sys.executable, "-c", "from tables.fuzz import _worker; _worker()"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, bufsize=1)
+    if json.loads(worker.stdout.readline() or '""') != "ready":
+        raise RuntimeError("the fuzz worker did not start")
+    return worker
 
 
 def run_cases(paths: list[pathlib.Path], timeout_s: float = 5.0) -> FuzzReport:

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError
-from tables.h5safe import guarded, json_attr, open_read
+from tables.h5safe import guarded, json_attr, open_read, probe
 from tables.lazy import LazyGrid
 from tables.param import Parameterization, from_description
 from tables.table import Table
@@ -225,8 +225,10 @@ class TableFile(Mapping[str, Table]):
     Keep it open while lazily read tables are in use; use it as a context manager.
     """
 
-    def __init__(self, path: str | os.PathLike, lazy: bool | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, lazy: bool | None = None, timeout_s: float | None = None) -> None:
         self.path = os.fspath(path)
+        if timeout_s is not None:
+            probe(self.path, timeout_s)  # a file from elsewhere: bound the time HDF5 may spend on it
         self._file = open_read(self.path)  # a damaged file fails fast; a live campaign via SWMR
         try:
             fmt = _attr(self.path, self._file, "format", str)
@@ -266,17 +268,20 @@ class TableFile(Mapping[str, Table]):
         self.close()
 
 
-def open(path: str | os.PathLike, lazy: bool | None = None) -> Mapping[str, Table]:  # noqa: A001
+def open(path: str | os.PathLike, lazy: bool | None = None,  # noqa: A001
+         timeout_s: float | None = None) -> Mapping[str, Table]:
     """The tables in a file, by name.
 
     ``.h5``/``.hdf5`` campaign or table files give a :class:`TableFile`; a MERL
     ``.binary`` gives ``{stem: Table}``.  Other measured formats have their own readers in
     :mod:`tables.formats` (RGL ``.bsdf`` is a BRDF but not a grid; ASTM files are scattered).
+    With ``timeout_s`` an HDF5 file is first probed (:func:`tables.h5safe.probe`): a file
+    whose metadata HDF5 cannot read within that time is refused with a StoreError.
     """
     p = os.fspath(path)
     ext = os.path.splitext(p)[1].lower()
     if ext in (".h5", ".hdf5"):
-        return TableFile(p, lazy)
+        return TableFile(p, lazy, timeout_s)
     if ext == ".binary":
         from tables.formats.merl import read_merl
 

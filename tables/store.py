@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from tables.atomic import acquire_lock, check_lock, remove_stale_temps, replace, temp_name
 from tables.errors import StoreError
-from tables.h5safe import cleared_copy, guarded, json_attr, open_read, read_superblock
+from tables.h5safe import cleared_copy, guarded, json_attr, open_read, probe, read_superblock
 from tables.h5tables import FORMAT_NAME, FORMAT_VERSION, software_version, write_table_group
 
 LOG = "/log/readings"
@@ -230,6 +230,7 @@ class CampaignStore:
         check_lock(path)  # before any recovery copy: never replace a file a live writer holds
         _refuse_second_writer_here(path)
         remove_stale_temps(path)
+        probe(path)  # a file whose metadata HDF5 loops on is refused in seconds, not read for ever
         if read_superblock(path).writer_open:
             _recover(path)  # left open by a killed writer
         with guarded(path, LOG):
@@ -373,10 +374,15 @@ def _stored_spec(f: h5py.File) -> dict:
 
 
 class CampaignReader:
-    """Read-only follower of a campaign file, safe while a writer is appending (SWMR)."""
+    """Read-only follower of a campaign file, safe while a writer is appending (SWMR).
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    ``timeout_s``: probe the file first (:func:`tables.h5safe.probe`), for files from elsewhere.
+    """
+
+    def __init__(self, path: str | os.PathLike, timeout_s: float | None = None) -> None:
         self.path = os.fspath(path)
+        if timeout_s is not None:
+            probe(self.path, timeout_s)
         self._file = open_read(self.path)
         try:
             self.channels = _check_campaign(self.path, self._file)

@@ -6,6 +6,11 @@ import argparse
 import os
 
 
+#: Seconds HDF5 may take on a file's metadata before the file is refused as damaged (a sound
+#: file takes milliseconds; see tables.h5safe.probe).
+PROBE_S = 10.0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="describe a campaign or table file", description=__doc__)
     p.add_argument("file", metavar="FILE", help="an .h5 campaign/table file or a MERL .binary")
@@ -16,9 +21,10 @@ def _log_lines(path: str) -> list[str]:
     """Log summary lines; a running campaign is read through a SWMR reader and not disturbed."""
     import numpy as np
 
-    from tables.h5safe import guarded, open_read
+    from tables.h5safe import guarded, open_read, probe
     from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, CampaignReader
 
+    probe(path, PROBE_S)
     with open_read(path) as f, guarded(path, LOG):
         if LOG not in f:
             return ["log             none (a table file)"]
@@ -48,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     lines = [f"file            {path} ({os.path.getsize(path):,} bytes)"]
     if path.endswith((".h5", ".hdf5")):
         lines += _log_lines(path)
-    for name, t in tables.open(path).items():
+    for name, t in tables.open(path, timeout_s=PROBE_S).items():
         mask = np.asarray(t.mask)
         shape = "x".join(str(n) for n in t.param.shape)
         lines.append(f"table {name:9s} {t.param.kind} {shape}, {t.channels} channel(s), "

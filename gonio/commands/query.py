@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from gonio.commands.info import PROBE_S
 from gonio.errors import UsageError
 
 
@@ -40,7 +41,7 @@ def pick_table(path: str, name: str | None):
     """The named table of a file (or its first one)."""
     import tables
 
-    found = tables.open(path)
+    found = tables.open(path, timeout_s=PROBE_S)
     if not len(found):
         raise UsageError(f"{path} holds no table (run or resume the campaign to grid one)")
     if name is None:
