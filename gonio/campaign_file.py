@@ -63,7 +63,8 @@ COMMON_PLAN = {
 PLAN_KINDS: dict[str, dict[str, Any]] = {
     "half_diff": {
         "n_theta_h": Field(int, default=8, lo=1, hi=90), "n_theta_d": Field(int, default=8, lo=1, hi=90),
-        "n_phi_d": Field(int, default=8, lo=1, hi=180), "bilateral": Field(bool, default=False),
+        "n_phi_d": Field(int, default=8, lo=1, hi=360), "bilateral": Field(bool, default=False),
+        "reciprocal": Field(bool, default=None, doc="fold φd by reciprocity (default: what the sample declares)"),
     },
     "grid": {
         "n_theta": Field(int, default=4, lo=1, hi=90), "n_phi": Field(int, default=8, lo=2, hi=360),
@@ -115,7 +116,7 @@ SCHEMA = {
     "output": Table({
         "file": Field(str, check=_nonempty),
         "table": Field(str, default="measured", check=_nonempty),
-        "param": Field(str, default="auto", choices=("auto", "halfdiff3", "spherical4", "halfdiff4")),
+        "param": Field(str, default="auto", choices=("auto", "halfdiff3", "halfdiff3u", "spherical4", "halfdiff4")),
         "shape": Field(list, default=[], items=int, lo=1, hi=360),
         "pose": Field(str, default="commanded", choices=("commanded", "actual")),
         "exr": Field(str, default="", doc="EXR preview written next to the file ('' = none)"),
@@ -211,12 +212,26 @@ def _sample(spec: dict, base_dir: pathlib.Path, problems: list[str]) -> Any:
 
 
 def _output_problems(out: Mapping[str, Any], where: str) -> list[str]:
-    sizes = {"halfdiff3": 3, "spherical4": 4, "halfdiff4": 4}
+    sizes = {"halfdiff3": 3, "halfdiff3u": 3, "spherical4": 4, "halfdiff4": 4}
     shape, param = out.get("shape", []), out.get("param", "auto")
     if shape and param == "auto":
-        return [f"{where}.shape: needs {where}.param (halfdiff3, spherical4 or halfdiff4)"]
+        return [f"{where}.shape: needs {where}.param (halfdiff3, halfdiff3u, spherical4 or halfdiff4)"]
     if shape and param in sizes and len(shape) != sizes[param]:
         return [f"{where}.shape: {param} has {sizes[param]} axes; got {len(shape)} sizes"]
+    return []
+
+
+def _reciprocity_problems(plan: dict, sample: Any, where: str) -> list[str]:
+    """Set ``plan["reciprocal"]`` to the sample's declaration when not given; refuse a fold
+    the sample does not declare.  Without a sample (real hardware) nothing is declared:
+    measured data are not reciprocal to within their noise."""
+    declared = bool(getattr(sample, "is_reciprocal", False))
+    if plan.get("reciprocal") is None:
+        plan["reciprocal"] = declared
+    elif plan["reciprocal"] and not declared:
+        what = "the sample" if sample is not None else "a sample measured on real hardware"
+        return [f"{where}: {what} does not declare reciprocity, so folding φd would average f(wi, wo) and "
+                f"f(wo, wi); leave it out or set false"]
     return []
 
 
@@ -237,6 +252,8 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
         problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")
     base = pathlib.Path(path).parent if path is not None else pathlib.Path(".")
     sample = _sample(spec, base, problems)
+    if spec.get("plan", {}).get("kind") == "half_diff":
+        problems += _reciprocity_problems(spec["plan"], sample, f"{ROOT}.plan.reciprocal")
     det = spec.get("detector", {})
     if det.get("read") == "sequential" and not det.get("channels") and sample is None:
         problems.append(f"{ROOT}.detector.channels: needed for sequential reading without a [sample]")

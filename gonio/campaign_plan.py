@@ -21,7 +21,7 @@ from gonio.plans.grids import phi_nodes, theta_nodes
 from gonio.poses import TWO_PI, fold_phi
 from tables.gridding import grid, samples_from_readings
 from tables.metrics import cosine_weighted_rel_rmse
-from tables.param import Axis, Spherical4, halfdiff3, halfdiff4, spherical4
+from tables.param import Axis, Spherical4, halfdiff3, halfdiff3u, halfdiff4, spherical4
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION
 from tables.table import Table
 
@@ -31,7 +31,8 @@ DEG = math.pi / 180.0
 #: cell with no reading of its own (a blind pose) stays masked instead of being smeared over.
 ALIGNED_BANDWIDTH = 1e-3
 #: Table shape when neither the plan nor ``[output] shape`` fixes one.
-DEFAULT_SHAPES = {"halfdiff3": [16, 16, 16], "spherical4": [9, 36, 9, 36], "halfdiff4": [16, 32, 16, 32]}
+DEFAULT_SHAPES = {"halfdiff3": [16, 16, 16], "halfdiff3u": [16, 16, 32], "spherical4": [9, 36, 9, 36],
+                  "halfdiff4": [16, 32, 16, 32]}
 
 
 def symmetry_of(plan: Mapping[str, Any]) -> plans.Symmetry:
@@ -40,7 +41,7 @@ def symmetry_of(plan: Mapping[str, Any]) -> plans.Symmetry:
     if kind == "grid":
         return plans.Symmetry(plan["reciprocal"], plan["isotropic"], plan["bilateral"])
     if kind == "half_diff":
-        return plans.Symmetry(True, True, plan["bilateral"])
+        return plans.Symmetry(bool(plan.get("reciprocal", True)), True, plan["bilateral"])
     if kind == "scene":
         from gonio.scene import parse_scene
 
@@ -60,7 +61,8 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
     opts["batch_size"] = plan["batch_size"]
     if kind == "half_diff":
         return plans.half_diff_plan(plan["n_theta_h"], plan["n_theta_d"], plan["n_phi_d"],
-                                    bilateral=plan["bilateral"], **opts)
+                                    bilateral=plan["bilateral"], reciprocal=bool(plan.get("reciprocal", True)),
+                                    **opts)
     if kind == "grid":
         return plans.uniform_grid_plan(plan["n_theta"], plan["n_phi"], symmetry=symmetry_of(plan), **opts)
     if kind == "in_plane":
@@ -80,11 +82,12 @@ def table_param(plan: Mapping[str, Any], output: Mapping[str, Any]):
     """The table's parameterization: ``[output] param/shape``, else the plan's own grid."""
     kind, param, shape = plan["kind"], output["param"], list(output["shape"])
     if param == "auto" and kind == "half_diff":
-        return halfdiff3(plan["n_theta_h"], plan["n_theta_d"], plan["n_phi_d"])
+        layout = halfdiff3 if plan.get("reciprocal", True) else halfdiff3u
+        return layout(plan["n_theta_h"], plan["n_theta_d"], plan["n_phi_d"])
     if param == "auto" and kind == "grid":
         return _grid_spherical4(plan["n_theta"], plan["n_phi"])
     param = "halfdiff3" if param == "auto" else param
-    builders = {"halfdiff3": halfdiff3, "spherical4": spherical4, "halfdiff4": halfdiff4}
+    builders = {"halfdiff3": halfdiff3, "halfdiff3u": halfdiff3u, "spherical4": spherical4, "halfdiff4": halfdiff4}
     return builders[param](*(shape or DEFAULT_SHAPES[param]))
 
 

@@ -65,13 +65,17 @@ class StudyResult:
     wall_s: float = 0.0
 
 
-def campaign_plan(kind: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+def campaign_plan(kind: str, n: int, reciprocal: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
     """The campaign ``[plan]`` and ``[output]`` of a study plan kind at resolution ``n``.
 
-    The table is always a half/difference table of n x n x 2n cells, aligned with the
-    readings for ``full``/``reduced``, kernel-gridded from the scattered readings otherwise.
+    The table is always a half/difference table of n x n x 2n cells (φd over [0, π)),
+    aligned with the readings for ``full``/``reduced``, kernel-gridded from the scattered
+    readings otherwise.  For a sample that does not declare reciprocity (``reciprocal=False``:
+    measured data) it is the unfolded n x n x 4n ``halfdiff3u`` (φd over [0, 2π)), measured so.
     """
-    raw: dict[str, Any] = {"kind": "half_diff", "n_theta_h": n, "n_theta_d": n, "n_phi_d": 2 * n}
+    phi_cells = 2 * n if reciprocal else 4 * n
+    raw: dict[str, Any] = {"kind": "half_diff", "n_theta_h": n, "n_theta_d": n, "n_phi_d": phi_cells,
+                           "reciprocal": reciprocal}
     if kind == "reduced":
         raw["bilateral"] = True
     elif kind == "adaptive":
@@ -81,8 +85,8 @@ def campaign_plan(kind: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
     plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
     if problems:  # the dicts above are fixed; a problem here is a bug
         raise StudyError("; ".join(problems))
-    param = "auto" if raw["kind"] == "half_diff" else "halfdiff3"
-    output = {"param": param, "shape": [n, n, 2 * n], "pose": "commanded", "table": f"{kind}-{n}"}
+    param = "auto" if raw["kind"] == "half_diff" else ("halfdiff3" if reciprocal else "halfdiff3u")
+    output = {"param": param, "shape": [n, n, phi_cells], "pose": "commanded", "table": f"{kind}-{n}"}
     return plan, output
 
 
@@ -156,7 +160,7 @@ def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> l
     with single_threaded():
         for n in spec["resolutions"]:
             for kind in spec["plans"]:
-                plan, output = campaign_plan(kind, n)
+                plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)))
                 for t_int in spec["integration_s"]:
                     acq = acquire(truth, plan, output, t_int, spec["seed"])
                     head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,

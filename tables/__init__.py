@@ -7,7 +7,7 @@ Note: PyTables also installs a top-level package called ``tables``.  This projec
 """
 
 from tables.errors import ExportError, FormatError, GridError, StoreError, TableError
-from tables.param import Axis, Parameterization, halfdiff3, halfdiff4, spherical4
+from tables.param import Axis, Parameterization, halfdiff3, halfdiff3u, halfdiff4, layout_for, spherical4
 from tables.table import Table, directional_albedo, hemisphere_image
 from tables.samples import ScatteredSamples
 from tables.h5tables import FILTERS, TableFile, open, read_table, save
@@ -23,7 +23,7 @@ IS_GONIO_TABLES = True
 
 __all__ = [
     "IS_GONIO_TABLES", "TableError", "GridError", "FormatError", "StoreError", "ExportError",
-    "Axis", "Parameterization", "spherical4", "halfdiff3", "halfdiff4",
+    "Axis", "Parameterization", "spherical4", "halfdiff3", "halfdiff3u", "halfdiff4", "layout_for",
     "Table", "directional_albedo", "hemisphere_image", "ScatteredSamples",
     "FILTERS", "TableFile", "open", "read_table", "save",
     "CampaignStore", "CampaignReader", "new_batch", "reading_dtype", "grid", "samples_from_readings",

@@ -15,8 +15,15 @@ Parameterizations
     (swapping wi and wo sends φd to φd + π).  With 90 x 90 x 180 cells this is the MERL
     layout (Matusik et al. 2003): bin i of an axis covers grid coordinates
     [lo + i·step, lo + (i+1)·step) and its node sits at the cell centre.
+``halfdiff3u``
+    The same (θh, θd, φd) for isotropic materials that are *not* reciprocal, unfolded: φd
+    over [0, 2π).  The default for measured data, whose f(wi, wo) and f(wo, wi) differ by
+    more than their noise (4-74 % on the RGL-EPFL files): folding φd would average the two.
 ``halfdiff4``
     (θh, φh, θd, φd) for anisotropic materials, θh warped as above, φh and φd periodic over 2π.
+
+:func:`layout_for` picks the half/difference layout a BRDF's declared symmetries allow
+(``is_reciprocal``, ``is_isotropic``): a table folds only what its sample declares.
 
 References
 ----------
@@ -221,6 +228,21 @@ class HalfDiff3(Parameterization):
         return from_half_diff(th, np.zeros_like(th), td, pd)
 
 
+class HalfDiff3Unfolded(Parameterization):
+    """Isotropic Rusinkiewicz (θh, θd, φd) with φd over [0, 2π): no reciprocity assumed."""
+
+    kind = "halfdiff3u"
+    axis_names = ("theta_h", "theta_d", "phi_d")
+    isotropic = True
+
+    def _physical(self, wi, wo):
+        th, _, td, pd = to_half_diff(wi, wo, azimuth_h=False)
+        return th, td, np.mod(pd, TWO_PI)
+
+    def _directions(self, th, td, pd):
+        return from_half_diff(th, np.zeros_like(th), td, pd)
+
+
 class HalfDiff4(Parameterization):
     """Anisotropic Rusinkiewicz (θh, φh, θd, φd); φh and φd periodic over 2π."""
 
@@ -234,7 +256,7 @@ class HalfDiff4(Parameterization):
         return from_half_diff(th, ph, td, pd)
 
 
-KINDS: dict[str, type[Parameterization]] = {c.kind: c for c in (Spherical4, HalfDiff3, HalfDiff4)}
+KINDS: dict[str, type[Parameterization]] = {c.kind: c for c in (Spherical4, HalfDiff3, HalfDiff3Unfolded, HalfDiff4)}
 
 
 def spherical4(n_theta_i: int = 45, n_phi_i: int = 90, n_theta_o: int = 45, n_phi_o: int = 90) -> Spherical4:
@@ -256,6 +278,40 @@ def halfdiff3(n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180) -> H
         cell_axis("theta_d", n_theta_d, 0.0, HALF_PI),
         cell_axis("phi_d", n_phi_d, 0.0, math.pi, True),
     ])
+
+
+def halfdiff3u(n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 360) -> HalfDiff3Unfolded:
+    """Cell-centred isotropic half/diff grid without the reciprocity fold (φd over [0, 2π)).
+
+    Axes as :func:`halfdiff3` except φd: ``n_phi_d`` cells over [0, 2π), periodic.  At the
+    same φd resolution it has twice the cells of the MERL layout.
+    """
+    return HalfDiff3Unfolded([
+        cell_axis("theta_h", n_theta_h, 0.0, 1.0, warp="sqrt"),
+        cell_axis("theta_d", n_theta_d, 0.0, HALF_PI),
+        cell_axis("phi_d", n_phi_d, 0.0, TWO_PI, True),
+    ])
+
+
+def layout_for(brdf: object, n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180,
+               n_phi_h: int = 360) -> Parameterization:
+    """The half/difference layout that folds only what ``brdf`` declares.
+
+    ``n_phi_d`` is the φd cell count over [0, π); the unfolded layouts get twice as many
+    over [0, 2π), so the φd resolution is the same whichever is chosen.
+
+    Returns
+    -------
+    Parameterization
+        :func:`halfdiff3` for declared isotropic and reciprocal samples (the MERL layout),
+        :func:`halfdiff3u` for isotropic ones that do not declare reciprocity (measured
+        data), :func:`halfdiff4` for the rest.
+    """
+    if getattr(brdf, "is_isotropic", False):
+        if getattr(brdf, "is_reciprocal", False):
+            return halfdiff3(n_theta_h, n_theta_d, n_phi_d)
+        return halfdiff3u(n_theta_h, n_theta_d, 2 * n_phi_d)
+    return halfdiff4(n_theta_h, n_phi_h, n_theta_d, 2 * n_phi_d)
 
 
 def halfdiff4(n_theta_h: int = 90, n_phi_h: int = 360, n_theta_d: int = 90, n_phi_d: int = 360) -> HalfDiff4:

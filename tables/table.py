@@ -86,13 +86,30 @@ class Table(BRDF):
         self.provenance = dict(provenance or {})
         self.name = name
         self.is_reciprocal = param.reciprocal
+        self.is_isotropic = param.isotropic
         self._grid = pack_axes(param.axes)
         self._fallback: NDArray[np.int64] | None = None
 
     @classmethod
-    def from_brdf(cls, brdf: BRDF, param: Parameterization, **kw: Any) -> "Table":
+    def from_brdf(cls, brdf: BRDF, param: Parameterization, *, assume: tuple[str, ...] = (), **kw: Any) -> "Table":
         """Tabulate any BRDF at the nodes of ``param`` (cells whose node is below the horizon
-        are masked).  Keyword arguments go to the constructor."""
+        are masked).  Keyword arguments go to the constructor.
+
+        A layout that folds by reciprocity or isotropy takes only a sample that declares it
+        (``brdf.is_reciprocal``, ``brdf.is_isotropic``), or one named in ``assume``
+        (``("reciprocal",)``, ``("isotropic",)``) by a caller who accepts the fold's error;
+        :func:`tables.param.layout_for` picks the layout a sample allows.
+
+        Raises
+        ------
+        GridError
+            The layout folds a symmetry the sample does not declare.
+        """
+        for name, folds in (("reciprocal", param.reciprocal), ("isotropic", param.isotropic)):
+            if folds and not getattr(brdf, f"is_{name}", False) and name not in assume:
+                raise GridError(f"{param.kind} folds by {name} symmetry, which {brdf!r:.80} does not declare "
+                                f"(measured data never declare reciprocity); use tables.layout_for(brdf) "
+                                f"or pass assume=({name!r},)")
         wi, wo = param.directions(param.node_coords())
         values = brdf.eval(wi, wo)
         mask = (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)

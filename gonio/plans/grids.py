@@ -67,21 +67,24 @@ def uniform_grid(n_theta: int, n_phi: int) -> Array:
     return full_grid(t, p, t, p)
 
 
-def half_diff_cells(n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180) -> tuple[Array, Array, Array]:
+def half_diff_cells(n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180,
+                    reciprocal: bool = True) -> tuple[Array, Array, Array]:
     """Cell-centre angles (rad) of the isotropic half/difference grid (MERL layout by default).
 
     θh: ``n_theta_h`` cells in u = sqrt(θh / (π/2)) over [0, 1), i.e. θh = (π/2) ((i+½)/n)²;
-    θd: cells over [0, π/2); φd: cells over [0, π) (reciprocity folds φd and φd + π).
-    Returns the three 1-D node arrays (the same nodes as ``tables.param.halfdiff3``).
+    θd: cells over [0, π/2); φd: cells over [0, π) (reciprocity folds φd and φd + π), or
+    over [0, 2π) with ``reciprocal=False``.  Returns the three 1-D node arrays (the same
+    nodes as ``tables.param.halfdiff3``, or ``halfdiff3u`` without reciprocity).
     """
     u = (np.arange(_count("n_theta_h", n_theta_h)) + 0.5) / n_theta_h
     theta_d = (np.arange(_count("n_theta_d", n_theta_d)) + 0.5) * (HALF_PI / n_theta_d)
-    phi_d = (np.arange(_count("n_phi_d", n_phi_d)) + 0.5) * (np.pi / n_phi_d)
+    span = np.pi if reciprocal else 2.0 * np.pi
+    phi_d = (np.arange(_count("n_phi_d", n_phi_d)) + 0.5) * (span / n_phi_d)
     return HALF_PI * u * u, theta_d, phi_d
 
 
 def half_diff_poses(
-    n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180, *, bilateral: bool = False
+    n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180, *, bilateral: bool = False, reciprocal: bool = True
 ) -> tuple[Array, NDArray[np.intp]]:
     """Poses of the isotropic (θh, θd, φd) grid with both directions above the horizon.
 
@@ -94,8 +97,11 @@ def half_diff_poses(
     n_theta_h, n_theta_d, n_phi_d : int
         Cell counts; the defaults are the MERL layout (1,458,000 cells).
     bilateral : bool
-        Bilateral symmetry f(φd) = f(π - φd) (with reciprocity): keep only the φd cells in
-        [0, π/2), half of them (``n_phi_d`` must be even).
+        Bilateral symmetry f(φd) = f(-φd) (with reciprocity also f(π - φd)): keep only the
+        first half of the φd cells, [0, π/2) or without reciprocity [0, π) (``n_phi_d``
+        must be even).
+    reciprocal : bool
+        False for samples that do not declare reciprocity (measured data): φd over [0, 2π).
 
     Returns
     -------
@@ -103,7 +109,7 @@ def half_diff_poses(
     cells : ndarray of int, shape (M, 3)
         (θh, θd, φd) cell index of each pose.
     """
-    theta_h, theta_d, phi_d = half_diff_cells(n_theta_h, n_theta_d, n_phi_d)
+    theta_h, theta_d, phi_d = half_diff_cells(n_theta_h, n_theta_d, n_phi_d, reciprocal)
     if bilateral:
         if n_phi_d % 2:
             raise PlanError(f"bilateral symmetry needs an even n_phi_d; got {n_phi_d}")

@@ -52,13 +52,15 @@ def uniform_grid_plan(n_theta: int, n_phi: int, *, symmetry: Symmetry | None = N
 
 
 def half_diff_plan(
-    n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180, *, bilateral: bool = False, **options: Any
+    n_theta_h: int = 90, n_theta_d: int = 90, n_phi_d: int = 180, *, bilateral: bool = False,
+    reciprocal: bool = True, **options: Any
 ) -> Plan:
     """Isotropic (θh, θd, φd) grid, MERL layout by default (reciprocity and isotropy built in).
 
-    See :func:`~gonio.plans.grids.half_diff_poses`; ``bilateral=True`` halves φd.
+    See :func:`~gonio.plans.grids.half_diff_poses`; ``bilateral=True`` halves φd;
+    ``reciprocal=False`` measures φd over [0, 2π) (samples that do not declare reciprocity).
     """
-    poses, _ = half_diff_poses(n_theta_h, n_theta_d, n_phi_d, bilateral=bilateral)
+    poses, _ = half_diff_poses(n_theta_h, n_theta_d, n_phi_d, bilateral=bilateral, reciprocal=reciprocal)
     return (yield from measure_poses(poses, **options))
 
 

@@ -166,6 +166,9 @@ class BRDF:
         aperture model measures them).
     is_reciprocal : bool
         True when f(wi, wo) = f(wo, wi) holds for the model.
+    is_isotropic : bool
+        True when f is unchanged by turning both directions about the normal.  False unless
+        the model guarantees it: tables fold only the symmetries a sample declares.
     conserves_energy : bool
         True when the directional albedo never exceeds 1 for valid parameters.
     checks_rows : bool
@@ -181,6 +184,7 @@ class BRDF:
     wavelengths_nm: tuple[float, ...] | None = None
     is_delta: bool = False
     is_reciprocal: bool = True
+    is_isotropic: bool = False
     conserves_energy: bool = True
     checks_rows: bool = False
     has_float32_kernel: bool = False

@@ -73,6 +73,8 @@ class Lafortune(BRDF):
 
     conserves_energy = False
 
+    is_isotropic = True
+
     def __init__(self, rho_d: ArrayLike, lobes: list[dict], name: str = "") -> None:
         self.name = name
         self.rho_d = channel_array("rho_d", rho_d, 0.0, 1.0)

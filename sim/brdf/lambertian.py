@@ -31,6 +31,8 @@ class Lambertian(BRDF):
     Its directional albedo is exactly ρ at every incidence.
     """
 
+    is_isotropic = True
+
     def __init__(self, albedo: ArrayLike = 0.8) -> None:
         self.albedo = channel_array("albedo", albedo, 0.0, 1.0)
         self.channels = int(self.albedo.shape[0])

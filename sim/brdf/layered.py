@@ -78,6 +78,7 @@ class Layered(BRDF):
         self.channels = common_channels([("base", np.ones(base.channels)), ("absorption", tau)])
         self.tau = broadcast_channels(tau, self.channels)
         self.is_reciprocal = base.is_reciprocal
+        self.is_isotropic = base.is_isotropic and self.coat.is_isotropic
         self.conserves_energy = base.conserves_energy
         self.wavelengths_nm = base.wavelengths_nm  # the coat does not change what the channels stand for
 

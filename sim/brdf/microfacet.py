@@ -259,6 +259,11 @@ class Microfacet(BRDF):
                 self._fresnel_constants, self._scale, distribution.px, distribution.py,
                 distribution.mask == MASK_CORRELATED)
 
+    @property
+    def is_isotropic(self) -> bool:
+        """Declared isotropy: the distribution's two roughnesses are equal."""
+        return self.distribution.is_isotropic
+
     def __repr__(self) -> str:
         d = self.distribution
         return f"Microfacet({d.name}, px={d.px:g}, py={d.py:g}, masking={d.masking}, fresnel={self.fresnel.label})"

@@ -57,6 +57,7 @@ class Mix(BRDF):
         self.weights = tuple(weights)
         self.components = tuple(b for _, b in components)
         self.is_reciprocal = all(b.is_reciprocal for b in self.components)
+        self.is_isotropic = all(b.is_isotropic for b in self.components)
         self.conserves_energy = all(b.conserves_energy for b in self.components)
         known = {b.wavelengths_nm for b in self.components} - {None}
         self.wavelengths_nm = known.pop() if len(known) == 1 else None  # only when the components agree

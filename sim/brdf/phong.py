@@ -56,6 +56,8 @@ class Phong(BRDF):
 
     _blinn = False
 
+    is_isotropic = True
+
     def __init__(self, kd: ArrayLike = 0.5, ks: ArrayLike = 0.5, exponent: float = 50.0) -> None:
         self.kd = channel_array("kd", kd, 0.0, 1.0)
         self.ks = channel_array("ks", ks, 0.0, 1.0)

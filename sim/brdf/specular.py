@@ -33,6 +33,8 @@ class Mirror(BRDF):
 
     is_delta = True
 
+    is_isotropic = True
+
     def __init__(self, fresnel: Fresnel | None = None) -> None:
         self.fresnel = fresnel if fresnel is not None else Fresnel.none()
         self.channels = self.fresnel.channels
