@@ -39,6 +39,8 @@ from scipy.optimize import nnls
 from tables.codecs._factored_kernels import HALF_PI, angles_rows, hat_rows
 from tables.codecs.errors import FitError
 
+#: Range of a lobe's stretch s (its width across the plane of n and h over the width in it).
+STRETCH_RANGE = (0.25, 8.0)
 #: Factor tables and the angle each is a function of (columns of :func:`angles_rows`).
 KINDS = ("D", "F", "G", "Gp")
 AXES = ("theta_h", "theta_d", "theta_i", "theta_o")
@@ -55,8 +57,9 @@ class Factors:
     tables : list of 4 ndarrays (L, C or 1, n_k)
         D (1/sr), F, G, G' node values per lobe (a channel axis of 1 is shared).  When
         ``reciprocal`` the last entry is the same array as the third.
-    warp : ndarray (L, 4)
-        Warp exponent p of each lobe's D, F, G and G' axes.
+    warp : ndarray (L, 5)
+        Warp exponent p of each lobe's D, F, G and G' axes, and the lobe's stretch s
+        (θh' = θh sqrt(cos²ψ + sin²ψ/s²), ``_factored_kernels.stretched``).
     reciprocal : bool
         G' is G: f(wi, wo) = f(wo, wi) exactly.
     """
@@ -88,17 +91,30 @@ class FitData:
     def __post_init__(self) -> None:
         self.geo = 0.25 / (np.cos(self.angles[:, 2]) * np.cos(self.angles[:, 3]))
 
-    def hats(self, slot: int, p: float, n: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """:func:`hats` of angle column ``slot``, cached by (slot, p, n)."""
-        key = (slot, float(p), int(n))
+    def theta(self, slot: int, stretch: float = 1.0) -> NDArray[np.float64]:
+        """The angle of a slot at every sample (slot 0: the stretched θh')."""
+        if slot > 0 or stretch == 1.0:
+            return self.angles[:, slot]
+        return self.angles[:, 0] * np.sqrt(1.0 - self.angles[:, 4] * (1.0 - 1.0 / stretch ** 2))
+
+    def hats(self, slot: int, p: float, n: int, stretch: float = 1.0) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """:func:`hats` of a slot's angle, cached by (slot, p, n, stretch) (a few entries)."""
+        key = (slot, float(p), int(n), float(stretch) if slot == 0 else 1.0)
         if key not in self._hats:
-            self._hats[key] = hats(self.angles[:, slot], p, n)
+            if len(self._hats) > 64:
+                self._hats.clear()
+            self._hats[key] = hats(self.theta(slot, key[3]), p, n)
         return self._hats[key]
 
 
+def slot_hats(data: FitData, fac: Factors, slot: int, lobe: int, n: int) -> tuple[NDArray, NDArray]:
+    """Node indices and weights of one lobe's factor in one slot at every sample."""
+    return data.hats(slot, fac.warp[lobe, slot], n, fac.warp[lobe, 4])
+
+
 def angles_of(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
-    """(θh, θd, θi, θo) of direction rows (M, 3), (M, 3) -> (M, 4), radians."""
-    out = np.empty((wi.shape[0], 4))
+    """(θh, θd, θi, θo, sin²ψ) of direction rows (M, 3), (M, 3) -> (M, 5), radians."""
+    out = np.empty((wi.shape[0], 5))
     angles_rows(np.ascontiguousarray(wi, dtype=np.float64), np.ascontiguousarray(wo, dtype=np.float64), out)
     return out
 
@@ -120,7 +136,7 @@ def _slot_values(data: FitData, fac: Factors, slot: int) -> NDArray[np.float64]:
     table = fac.tables[fac.slot_table()[slot]]
     out = np.empty(table.shape[:2] + (data.angles.shape[0],))
     for lobe in range(fac.lobes):
-        k, t = data.hats(slot, fac.warp[lobe, slot], table.shape[2])
+        k, t = slot_hats(data, fac, slot, lobe, table.shape[2])
         out[lobe] = (1.0 - t) * table[lobe][:, k] + t * table[lobe][:, k + 1]
     return out
 
@@ -223,7 +239,7 @@ def _normal_equations(data, fac, W, table, active, group, values):
                     coef = coef * v[:active, min(c, v.shape[1] - 1)]
             entries = []
             for lobe in range(active):
-                k, t = data.hats(s, fac.warp[lobe, s], n)
+                k, t = slot_hats(data, fac, s, lobe, n)
                 entries += [(lobe * n + k, coef[lobe] * (1.0 - t)), (lobe * n + k + 1, coef[lobe] * t)]
             y = data.f[:, c]
             if table == 0:  # ρd_c joins the D update
@@ -288,6 +304,7 @@ class FitOptions:
     iterations: int = 10
     polish: int = 30
     tol: float = 1e-5
+    stretch: bool = True
 
 
 def _initial(channels: int, opts: FitOptions) -> Factors:
@@ -296,7 +313,7 @@ def _initial(channels: int, opts: FitOptions) -> Factors:
     tables = [np.ones((lobes, channels if pc else 1, n)) for n, pc in zip(opts.nodes, opts.per_channel)]
     tables[0][:] = 0.0
     p_h = 0.5 if opts.warp_h == "auto" else float(opts.warp_h)
-    warp = np.tile([p_h, 1.0, 1.0, 1.0], (lobes, 1))
+    warp = np.tile([p_h, 1.0, 1.0, 1.0, 1.0], (lobes, 1))
     if opts.reciprocal:
         tables[3] = tables[2]
     return Factors(np.zeros(channels), tables, warp, opts.reciprocal)
@@ -331,14 +348,16 @@ def _rewarp(fac: Factors, lobe: int, p: float) -> None:
 
 
 def _state(fac: Factors) -> list[NDArray]:
-    """Copies of every array a sweep changes (ρd and the distinct tables)."""
-    return [fac.rho_d.copy()] + [t.copy() for t in fac.tables[: 3 if fac.reciprocal else 4]]
+    """Copies of every array a step changes (ρd, the distinct tables; the warps and
+    stretches last, which the ALS line search leaves alone)."""
+    return [fac.rho_d.copy()] + [t.copy() for t in fac.tables[: 3 if fac.reciprocal else 4]] + [fac.warp.copy()]
 
 
 def _set_state(fac: Factors, state: list[NDArray]) -> None:
     fac.rho_d[:] = state[0]
-    for tab, new in zip(fac.tables, state[1:]):
+    for tab, new in zip(fac.tables, state[1:-1]):
         tab[:] = new
+    fac.warp[:] = state[-1]
 
 
 def _extrapolate(data, fac, W, active, prev, current, step):
@@ -349,7 +368,7 @@ def _extrapolate(data, fac, W, active, prev, current, step):
     squares in a few sweeps instead of hundreds.
     """
     base = cost(data, fac, W, active)
-    _set_state(fac, [np.maximum(c + step * (c - p), 0.0) for p, c in zip(prev, current)])
+    _set_state(fac, [np.maximum(c + step * (c - p), 0.0) for p, c in zip(prev[:-1], current[:-1])] + [current[-1]])
     normalize(fac, active)
     trial = cost(data, fac, W, active)
     if np.isfinite(trial) and trial < base:
@@ -391,13 +410,27 @@ def _columns(fac: Factors, active: int) -> tuple[dict[int, int], int]:
     return offsets, pos
 
 
-def _joint_system(data, fac, W, active, values):
+def _stretch_derivative(data: FitData, fac: Factors, active: int, values: list[NDArray]) -> NDArray[np.float64]:
+    """∂f̂/∂ln s_l at every sample, (active, C, M), by a forward difference (δ = 1e-4)."""
+    rest = np.broadcast_to(data.geo, (active, 1, data.angles.shape[0]))
+    for slot in range(1, 4):
+        rest = rest * values[slot][:active]
+    saved = fac.warp[:active, 4].copy()
+    fac.warp[:active, 4] *= math.exp(1e-4)
+    bumped = _slot_values(data, fac, 0)[:active]
+    fac.warp[:active, 4] = saved
+    return (bumped - values[0][:active]) / 1e-4 * rest
+
+
+def _joint_system(data, fac, W, active, values, stretch):
     """Gauss-Newton H = JᵀWJ and b = -JᵀWr over every node in log parameters (z = ln v;
-    ∂f/∂z = v ∂f/∂v) and ρd (linear), with r = f̂ - f."""
+    ∂f/∂z = v ∂f/∂v), ρd (linear) and, with ``stretch``, ln s of each lobe; r = f̂ - f."""
     offsets, size = _columns(fac, active)
     channels, m = data.f.shape[1], data.angles.shape[0]
-    H, b = np.zeros((size + channels,) * 2), np.zeros(size + channels)
+    total = size + channels + (active if stretch else 0)
+    H, b = np.zeros((total, total)), np.zeros(total)
     r = model_values(data, fac, active, values) - data.f
+    d_stretch = _stretch_derivative(data, fac, active, values) if stretch else None
     for c in range(channels):
         entries = []
         for s in range(4):
@@ -409,10 +442,13 @@ def _joint_system(data, fac, W, active, values):
                 if other != s:
                     coef = coef * values[other][:active, min(c, values[other].shape[1] - 1)]
             for lobe in range(active):
-                k, t = data.hats(s, fac.warp[lobe, s], n)
+                k, t = slot_hats(data, fac, s, lobe, n)
                 col, v = offsets[table] + (lobe * tab.shape[1] + ck) * n, tab[lobe, ck]
                 entries += [(col + k, coef[lobe] * (1.0 - t) * v[k]), (col + k + 1, coef[lobe] * t * v[k + 1])]
         entries.append((np.full(m, size + c), np.full(m, 1.0 / math.pi)))
+        if stretch:
+            entries += [(np.full(m, size + channels + lobe), d_stretch[lobe, min(c, d_stretch.shape[1] - 1)])
+                        for lobe in range(active)]
         _accumulate(H, b, entries, -r[:, c], W[:, c])
     return H, b, size
 
@@ -444,7 +480,7 @@ def polish(data: FitData, fac: Factors, W: NDArray, active: int, opts: FitOption
     mu, history = 1e-9, []
     for _ in range(opts.polish):
         values = slot_values(data, fac)
-        H, b, size = _joint_system(data, fac, W, active, values)
+        H, b, size = _joint_system(data, fac, W, active, values, opts.stretch)
         lam = opts.smooth * float(np.trace(H)) / H.shape[0]
         for col, row in _log_rows(fac, active):
             delta = _second_difference(row.size)
@@ -461,7 +497,11 @@ def polish(data: FitData, fac: Factors, W: NDArray, active: int, opts: FitOption
                 raise FitError("the polish step of the fit is non-finite")
             for col, row in _log_rows(fac, active):
                 row *= np.exp(np.clip(step[col:col + row.size], -2.0, 2.0))
-            fac.rho_d[:] = np.maximum(fac.rho_d + step[size:], 0.0)
+            channels = fac.rho_d.size
+            fac.rho_d[:] = np.maximum(fac.rho_d + step[size:size + channels], 0.0)
+            if opts.stretch:
+                grown = fac.warp[:active, 4] * np.exp(np.clip(step[size + channels:], -0.5, 0.5))
+                fac.warp[:active, 4] = np.clip(grown, STRETCH_RANGE[0], STRETCH_RANGE[1])
             normalize(fac, active)
             trial = cost(data, fac, W, active) + lam * _penalty(fac, active) / norm
             if np.isfinite(trial) and trial < objective:

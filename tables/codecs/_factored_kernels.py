@@ -32,14 +32,35 @@ F_MAX = float(np.finfo(np.float64).max)
 
 @njit(inline="always", **JIT)
 def pair_angles(ix, iy, iz, ox, oy, oz):
-    """(θh, θd, θi, θo) in radians of one direction pair (see the module docstring)."""
+    """(θh, θd, θi, θo, sin²ψ) of one direction pair (angles in radians; module docstring).
+
+    ψ is the azimuth of wi about h measured from the plane of n and h (folded to [0, π/2]:
+    φd up to the signs of its sine and cosine): cos ψ = (wi·b) / sinθd with b the unit
+    vector of that plane normal to h, wi·b = (cosθi - cosθh cosθd) / sinθh.  sin²ψ = 0 where
+    ψ is undefined (θh = 0 or θd = 0).
+    """
     sx, sy, sz = ix + ox, iy + oy, iz + oz
     dx, dy, dz = ix - ox, iy - oy, iz - oz
-    theta_h = math.atan2(math.sqrt(sx * sx + sy * sy), sz)
-    theta_d = math.atan2(math.sqrt(dx * dx + dy * dy + dz * dz), math.sqrt(sx * sx + sy * sy + sz * sz))
+    rho = math.sqrt(sx * sx + sy * sy)
+    s_len = math.sqrt(sx * sx + sy * sy + sz * sz)
+    d_len = math.sqrt(dx * dx + dy * dy + dz * dz)
+    theta_h = math.atan2(rho, sz)
+    theta_d = math.atan2(d_len, s_len)
     theta_i = math.atan2(math.sqrt(ix * ix + iy * iy), iz)
     theta_o = math.atan2(math.sqrt(ox * ox + oy * oy), oz)
-    return theta_h, theta_d, theta_i, theta_o
+    sin2_psi = 0.0
+    if rho > 1e-12 * s_len and d_len > 1e-12:
+        sin_h, cos_h, cos_d, sin_d = rho / s_len, sz / s_len, 0.5 * s_len, 0.5 * d_len
+        cos_psi = (iz - cos_h * cos_d) / (sin_h * sin_d)
+        sin2_psi = 1.0 - min(cos_psi * cos_psi, 1.0)
+    return theta_h, theta_d, theta_i, theta_o, sin2_psi
+
+
+@njit(inline="always", **JIT)
+def stretched(theta_h, sin2_psi, stretch):
+    """θh of an elliptical lobe: θh sqrt(cos²ψ + sin²ψ / s²); s > 1 widens the lobe across
+    the plane of n and h by s (s = 1: the isotropic D(θh) of Bagher et al. 2016)."""
+    return theta_h * math.sqrt(1.0 - sin2_psi * (1.0 - 1.0 / (stretch * stretch)))
 
 
 @njit(inline="always", **JIT)
@@ -58,13 +79,14 @@ def hat(theta, p, n):
 
 @njit(parallel=True, **JIT)
 def angles_rows(wi, wo, out):
-    """out[r] = (θh, θd, θi, θo) of rows (M, 3), (M, 3) -> (M, 4)."""
+    """out[r] = (θh, θd, θi, θo, sin²ψ) of rows (M, 3), (M, 3) -> (M, 5)."""
     for r in prange(wi.shape[0]):
-        th, td, ti, to = pair_angles(wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2])
+        th, td, ti, to, s2 = pair_angles(wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2])
         out[r, 0] = th
         out[r, 1] = td
         out[r, 2] = ti
         out[r, 3] = to
+        out[r, 4] = s2
 
 
 @njit(inline="always", **JIT)
@@ -76,8 +98,9 @@ def _lerp(table, lobe, c, k, t):
 def factored_rows(wi, wo, rho_d, d, f, g, gp, warp, out):
     """f_r of the factored model at rows (M, 3), (M, 3) into out (M, C), 1/sr.
 
-    f_c = ρd_c/π + Σ_l D_lc(θh) F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo)
-    (Bagher et al. 2016, Eq. 1, with a G' of its own for the detector side).
+    f_c = ρd_c/π + Σ_l D_lc(θh') F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo)
+    (Bagher et al. 2016, Eq. 1, with a G' of its own for the detector side and θh' the
+    :func:`stretched` θh of lobe l).
 
     Parameters
     ----------
@@ -85,8 +108,8 @@ def factored_rows(wi, wo, rho_d, d, f, g, gp, warp, out):
         Diffuse albedo per channel.
     d, f, g, gp : (L, C or 1, n) float64
         Factor tables per lobe (a channel axis of length 1 is shared by every channel).
-    warp : (L, 4)
-        Warp exponent p of the D, F, G and G' axes of each lobe.
+    warp : (L, 5)
+        Warp exponent p of the D, F, G and G' axes of each lobe, and its stretch s.
     """
     lobes, channels = d.shape[0], out.shape[1]
     nd, nf, ng, ngp = d.shape[2], f.shape[2], g.shape[2], gp.shape[2]
@@ -97,12 +120,12 @@ def factored_rows(wi, wo, rho_d, d, f, g, gp, warp, out):
             for c in range(channels):
                 out[r, c] = 0.0
             continue
-        th, td, ti, to = pair_angles(ix, iy, iz, ox, oy, oz)
+        th, td, ti, to, s2 = pair_angles(ix, iy, iz, ox, oy, oz)
         geo = 0.25 / (max(iz, COS_FLOOR) * max(oz, COS_FLOOR))
         for c in range(channels):
             out[r, c] = rho_d[c] * inv_pi
         for lobe in range(lobes):
-            kd, tdw = hat(th, warp[lobe, 0], nd)
+            kd, tdw = hat(stretched(th, s2, warp[lobe, 4]), warp[lobe, 0], nd)
             kf, tfw = hat(td, warp[lobe, 1], nf)
             kg, tgw = hat(ti, warp[lobe, 2], ng)
             kp, tpw = hat(to, warp[lobe, 3], ngp)

@@ -191,7 +191,7 @@ def _check_stored(where: str, stored: dict[str, NDArray], channels: int) -> None
     if amp.ndim != 2 or amp.shape[1] != channels or amp.shape[0] < 1:
         raise CodecFormatError(where, f"amplitude must be (lobes, {channels}); got {amp.shape}")
     lobes = amp.shape[0]
-    expect = {"rho_d": (channels,), "warp": (lobes, 4)}
+    expect = {"rho_d": (channels,), "warp": (lobes, 5)}
     for name, arr in stored.items():
         if name in expect and arr.shape != expect[name]:
             raise CodecFormatError(where, f"{name} must have shape {expect[name]}; got {arr.shape}")

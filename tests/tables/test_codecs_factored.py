@@ -89,7 +89,7 @@ def test_fit_reports_residual_by_region_and_float16_storage():
 def test_bytes_count_every_stored_number_at_its_precision():
     enc = ggx_fit()
     lobes, c = 1, 3
-    numbers16 = c * NODES[0] + c * NODES[1] + NODES[2] + NODES[3] + c + 4 * lobes  # tables, ρd, warps
+    numbers16 = c * NODES[0] + c * NODES[1] + NODES[2] + NODES[3] + c + 5 * lobes  # tables, ρd, warps, stretch
     assert enc.nbytes == 2 * numbers16 + 4 * lobes * c  # + the float32 amplitudes
     wide = FactoredBRDF(enc.factors, "float32", params=enc.params)
     assert wide.nbytes == 4 * numbers16 + 4 * lobes * c
