@@ -37,7 +37,6 @@ import pathlib
 import statistics
 import time
 
-import numpy as np
 
 from tables import Table
 from tables.param import layout_for
@@ -134,7 +133,8 @@ def limit_note(bound: float, rows: list[dict]) -> str:
     if bound >= TARGET_ERROR:
         return f"the data's own non-reciprocity ({bound:.1%} >= 5 %)"
     if fac["error_sym"] < 0.6 * fac["error"]:
-        return f"non-reciprocity beyond G/G' (best factored {fac['error']:.1%}, {fac['error_sym']:.1%} vs the symmetric part)"
+        return (f"non-reciprocity beyond G/G' (best factored {fac['error']:.1%}, "
+                f"{fac['error_sym']:.1%} vs the symmetric part)")
     return f"the model's separability (best factored {fac['error']:.1%}; {fac['note'].split('; ')[1]})"
 
 

@@ -129,8 +129,9 @@ def measure_point(truth: Any, brdf: Any, spec: Mapping[str, Any]) -> dict[str, f
 
 
 def _methods(codec: Mapping[str, Any], methods: list[str]) -> list[str]:
-    """Interpolation methods a codec is swept over: fits are analytic (one row, method "-")."""
-    return ["-"] if codec["codec"] == "fit" else methods
+    """Interpolation methods a codec is swept over: fits and factored models are evaluated
+    directly, not interpolated (one row, method "-")."""
+    return ["-"] if codec["codec"] in ("fit", "factored") else methods
 
 
 def encoded_points(truth: Any, acq: Acquisition, spec: Mapping[str, Any]) -> list[dict[str, Any]]:

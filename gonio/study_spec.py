@@ -54,7 +54,8 @@ PRESETS: dict[str, dict[str, Any]] = {
               "metric_pairs": 1 << 14, "images": False, "seed": 0},
     "full": {"resolutions": [4, 8, 12, 16], "plans": list(PLAN_KINDS), "integration_s": [0.001, 0.1],
              "codecs": _CODECS_SMALL + [{"codec": "lowrank", "rank": 4},
-                                        {"codec": "quantized", "mode": "mantissa", "bits": 6}],
+                                        {"codec": "quantized", "mode": "mantissa", "bits": 6},
+                                        {"codec": "factored", "nodes": [90, 32, 32, 32]}],
              "methods": ["nearest", "linear", "cubic"], "queries": 1_000_000,
              "metric_pairs": 1 << 16, "images": True, "seed": 0},
 }

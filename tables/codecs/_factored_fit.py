@@ -1,28 +1,32 @@
-"""Weighted alternating least squares for the factored microfacet model.
+"""Fitting the factored microfacet model: alternating NNLS, then a joint Levenberg-Marquardt.
 
-The model (Bagher, Snyder & Nowrouzezahrai 2016, Eq. 1, with a detector-side G' and
-several lobes) is, per channel c,
+The model (Bagher, Snyder & Nowrouzezahrai 2016, Eq. 1, with a detector-side G', several
+lobes and a stretched θh' per lobe, :func:`._factored_kernels.stretched`) is, per channel c,
 
-    f_c = ρd_c/π + Σ_l D_lc(θh) F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo),
+    f_c = ρd_c/π + Σ_l D_lc(θh') F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo),
 
-each factor a 1-D table with linear interpolation (:mod:`._factored_kernels`).  With all
-factors but one fixed, f is linear in that factor's node values, so each step is a linear
-least-squares problem (the alternating scheme of Bagher et al. 2016, Sec. 4, who fit in
-log space; here the weights make it a relative-error fit):
+each factor a 1-D table with linear interpolation (:mod:`._factored_kernels`).
+
+Stage 1 (:func:`update_table`, :func:`_sweeps`).  With all factors but one fixed, f is
+linear in that factor's nodes, so each step is a linear least-squares problem (the
+alternating scheme of Bagher et al. 2016, Sec. 4, who fit in log space; here weights make
+it a relative-error fit):
 
     min Σ_m,c W_mc (f̂_mc - f_mc)² + λ Σ_k (v_max/v̄_k)² (v_{k-1} - 2 v_k + v_{k+1})²,  v >= 0,
 
 with W_mc = w_m / (f_mc + ε_c)², w_m the sample's weight (cos²θi times its importance
-weight, the measure of :func:`tables.metrics.cosine_weighted_rel_rmse`), ε_c = ``eps``
-times the channel's median value (ε -> ∞ is the cosine-weighted L2 metric itself, ε -> 0
-a relative / log-like error), and a smoothness penalty on second differences weighted by (v_max / v̄_k)², v̄ the previous
-iterate (a curvature relative to the local value, so a sharp peak is not flattened and a
-low tail is smooth in log terms), scaled by the mean diagonal of the data term so
-``smooth`` is dimensionless.  Positivity is
-exact: each step is a non-negative least-squares problem (Lawson-Hanson ``nnls`` on the
-Cholesky factor of the normal equations).  Lobes are added one at a time (each new lobe
-starts from the D that best explains what the previous ones left), so they do not start
-symmetric; the ρd term is solved together with the D tables.
+weight: the measure of :func:`tables.metrics.cosine_weighted_rel_rmse`), ε_c = ``eps``
+times the channel's median value (ε -> ∞ is the cosine-weighted L2 metric itself, ε -> 0 a
+relative, log-like error), and a smoothness penalty on second differences weighted by
+(v_max/v̄_k)², v̄ the previous iterate (a curvature relative to the local value: a sharp
+peak is not flattened, a low tail is smooth in log terms), scaled by the mean diagonal of
+the data term so ``smooth`` is dimensionless.  Positivity is exact: each step is a
+non-negative least-squares problem (Lawson-Hanson ``nnls`` on the Cholesky factor of the
+normal equations).  Lobes are added one at a time (each new lobe starts from the D that
+best explains what the others leave), so they do not start symmetric; ρd is solved with D.
+
+Stage 2 (:func:`polish`): Levenberg-Marquardt over every node, ρd and the stretches at
+once, in log parameters (positivity by construction), with the smoothness as λ ‖Δ ln v‖².
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_factor, solve_triangular
 from scipy.optimize import nnls
 
-from tables.codecs._factored_kernels import HALF_PI, angles_rows, hat_rows
+from tables.codecs._factored_kernels import half_width, hats, lobe_warp, node_angles
 from tables.codecs.errors import FitError
 
 #: Range of a lobe's stretch s (its width across the plane of n and h over the width in it).
@@ -110,25 +114,6 @@ class FitData:
 def slot_hats(data: FitData, fac: Factors, slot: int, lobe: int, n: int) -> tuple[NDArray, NDArray]:
     """Node indices and weights of one lobe's factor in one slot at every sample."""
     return data.hats(slot, fac.warp[lobe, slot], n, fac.warp[lobe, 4])
-
-
-def angles_of(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
-    """(θh, θd, θi, θo, sin²ψ) of direction rows (M, 3), (M, 3) -> (M, 5), radians."""
-    out = np.empty((wi.shape[0], 5))
-    angles_rows(np.ascontiguousarray(wi, dtype=np.float64), np.ascontiguousarray(wo, dtype=np.float64), out)
-    return out
-
-
-def hats(theta: NDArray, p: float, n: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Node index and weight of every θ on n nodes with warp exponent p (see ``hat``)."""
-    k, t = np.empty(theta.shape[0], dtype=np.int64), np.empty(theta.shape[0])
-    hat_rows(np.ascontiguousarray(theta), float(p), int(n), k, t)
-    return k, t
-
-
-def node_angles(n: int, p: float) -> NDArray[np.float64]:
-    """Physical angles (rad) of n nodes uniform in u = (θ/(π/2))^p: θ_k = (π/2) (k/(n-1))^(1/p)."""
-    return HALF_PI * np.linspace(0.0, 1.0, n) ** (1.0 / p)
 
 
 def _slot_values(data: FitData, fac: Factors, slot: int) -> NDArray[np.float64]:
@@ -317,25 +302,6 @@ def _initial(channels: int, opts: FitOptions) -> Factors:
     if opts.reciprocal:
         tables[3] = tables[2]
     return Factors(np.zeros(channels), tables, warp, opts.reciprocal)
-
-
-def half_width(d_row: NDArray, p: float) -> float:
-    """θ (rad) where a D table (n,) on warp p first falls to half its largest value."""
-    theta = node_angles(d_row.size, p)
-    fine = np.linspace(0.0, HALF_PI, 2048)
-    k, t = hats(fine, p, d_row.size)
-    d = (1.0 - t) * d_row[k] + t * d_row[k + 1]
-    top = int(np.argmax(d))
-    below = np.nonzero(d[top:] <= 0.5 * d[top])[0]
-    return float(fine[top + below[0]]) if below.size else float(theta[-1])
-
-
-def lobe_warp(width: float) -> float:
-    """Warp exponent putting a quarter of the θh nodes within two half-widths of the peak:
-    (2 θ½ / (π/2))^p = 1/4, clipped to [0.2, 1] (p = 1/2 for θ½ = 0.05 rad); rounded to a
-    float16 value, so that it is stored exactly at either precision."""
-    x = min(max(2.0 * width / HALF_PI, 1e-6), 0.99)
-    return float(np.float16(np.clip(math.log(0.25) / math.log(x), 0.2, 1.0)))
 
 
 def _rewarp(fac: Factors, lobe: int, p: float) -> None:
@@ -538,27 +504,3 @@ def fit_factors(data: FitData, opts: FitOptions) -> tuple[Factors, list[float]]:
         history += _sweeps(data, fac, W, active, opts)
         history += polish(data, fac, W, active, opts)
     return fac, history
-
-
-#: Regions of :func:`region_residuals`: name -> predicate on the angles (M, 4) in radians.
-REGIONS = {
-    "specular (θh < 10°)": lambda a: a[:, 0] < math.radians(10.0),
-    "glossy (10° ≤ θh < 30°)": lambda a: (a[:, 0] >= math.radians(10.0)) & (a[:, 0] < math.radians(30.0)),
-    "off-specular (θh ≥ 30°)": lambda a: a[:, 0] >= math.radians(30.0),
-    "grazing (θi or θo ≥ 70°)": lambda a: np.maximum(a[:, 2], a[:, 3]) >= math.radians(70.0),
-}
-
-
-def region_residuals(data: FitData, fac: Factors) -> dict[str, float]:
-    """Cosine-weighted relative RMS residual of the fit per region (and ``all``).
-
-    Each is ‖(f̂ - f) cosθi‖ / ‖f cosθi‖ under the samples' weights (the metric of
-    :func:`tables.metrics.cosine_weighted_rel_rmse`), restricted to the region.
-    """
-    r = model_values(data, fac) - data.f
-    out = {}
-    for name, pick in {"all": lambda a: np.ones(a.shape[0], bool), **REGIONS}.items():
-        sel = pick(data.angles)
-        den = float(np.sum(data.w[sel, None] * data.f[sel] ** 2))
-        out[name] = math.sqrt(float(np.sum(data.w[sel, None] * r[sel] ** 2)) / den) if den > 0 else 0.0
-    return out

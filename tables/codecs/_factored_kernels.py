@@ -1,4 +1,5 @@
-"""Numba kernels of the factored microfacet codec (:mod:`tables.codecs.factored`).
+"""Numba kernels of the factored microfacet codec (:mod:`tables.codecs.factored`), and the
+geometry of its factor axes (angles of a pair, nodes, warps, fit samples).
 
 Every factor is a 1-D table on an angle θ ∈ [0, π/2] (θh, θd, θi or θo), with nodes
 uniform in the warped coordinate u = (θ / (π/2))^p and linear interpolation in u; p = 1/2 is
@@ -19,8 +20,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
+from sim.geometry import from_half_diff
 from sim.numerics import JIT, njit, prange
+from tables.metrics import THETA_MAX, sample_pairs
 
 HALF_PI = 0.5 * math.pi
 #: Floor of cosθi and cosθo in the 1/(4 cosθi cosθo) of the specular term: keeps f finite
@@ -149,3 +153,85 @@ def hat_rows(theta, p, n, k_out, t_out):
         k, t = hat(theta[r], p, n)
         k_out[r] = k
         t_out[r] = t
+
+
+# ------------------------------------------------- numpy views of the factor axes
+def angles_of(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
+    """(θh, θd, θi, θo, sin²ψ) of direction rows (M, 3), (M, 3) -> (M, 5), radians."""
+    out = np.empty((wi.shape[0], 5))
+    angles_rows(np.ascontiguousarray(wi, dtype=np.float64), np.ascontiguousarray(wo, dtype=np.float64), out)
+    return out
+
+
+def hats(theta: NDArray, p: float, n: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Node index and weight of every θ on n nodes with warp exponent p (see ``hat``)."""
+    k, t = np.empty(theta.shape[0], dtype=np.int64), np.empty(theta.shape[0])
+    hat_rows(np.ascontiguousarray(theta), float(p), int(n), k, t)
+    return k, t
+
+
+def node_angles(n: int, p: float) -> NDArray[np.float64]:
+    """Physical angles (rad) of n nodes uniform in u = (θ/(π/2))^p: θ_k = (π/2) (k/(n-1))^(1/p)."""
+    return HALF_PI * np.linspace(0.0, 1.0, n) ** (1.0 / p)
+
+
+def half_width(d_row: NDArray, p: float) -> float:
+    """θ (rad) where a D table (n,) on warp p first falls to half its largest value."""
+    theta = node_angles(d_row.size, p)
+    fine = np.linspace(0.0, HALF_PI, 2048)
+    k, t = hats(fine, p, d_row.size)
+    d = (1.0 - t) * d_row[k] + t * d_row[k + 1]
+    top = int(np.argmax(d))
+    below = np.nonzero(d[top:] <= 0.5 * d[top])[0]
+    return float(fine[top + below[0]]) if below.size else float(theta[-1])
+
+
+def lobe_warp(width: float) -> float:
+    """Warp exponent putting a quarter of the θh nodes within two half-widths of the peak:
+    (2 θ½ / (π/2))^p = 1/4, clipped to [0.2, 1] (p = 1/2 for θ½ = 0.05 rad); rounded to a
+    float16 value, so that it is stored exactly at either precision."""
+    x = min(max(2.0 * width / HALF_PI, 1e-6), 0.99)
+    return float(np.float16(np.clip(math.log(0.25) / math.log(x), 0.2, 1.0)))
+
+
+def _half_diff_density(theta_h: NDArray, theta_d: NDArray) -> NDArray[np.float64]:
+    """Solid-angle density (1/sr²) of pairs with √(θh/(π/2)), φh, θd, φd uniform.
+
+    In the coordinates the density is 1/(π u) · 2/π · 1/(2π)² (u = √(θh/(π/2))), and
+    dωi dωo = 4 cosθd sinθh sinθd dθh dφh dθd dφd (Rusinkiewicz 1998's change of variables).
+    """
+    u = np.sqrt(np.maximum(theta_h, 0.0) / (0.5 * math.pi))
+    coord = 2.0 / (math.pi ** 2 * 4.0 * math.pi ** 2 * np.maximum(u, 1e-300))
+    jac = 4.0 * np.cos(theta_d) * np.sin(theta_h) * np.sin(theta_d)
+    return coord / np.maximum(jac, 1e-300)
+
+
+def fit_samples(n: int, seed: int = 0, theta_max: float = THETA_MAX) -> tuple[NDArray, NDArray, NDArray]:
+    """Direction pairs for a fit, and the importance weight of each for the metric's measure.
+
+    Half the pairs are uniform in solid angle over the θ < ``theta_max`` caps (density
+    p_a = 1/A², A the cap's solid angle: the measure of :func:`tables.metrics.sample_pairs`);
+    half have √(θh/(π/2)), φh, θd, φd uniform (:func:`_half_diff_density`, truncated to the
+    caps), so a sharp specular lobe is sampled densely.  Each pair's weight is p_a over the
+    mixture density, so weighted sums over the pairs estimate integrals over the caps.
+
+    Returns
+    -------
+    wi, wo : (m, 3) unit directions, m <= n (pairs of the second kind outside the caps dropped)
+    weight : (m,) importance weights, dimensionless
+    """
+    half = max(n // 2, 1)
+    wi_a, wo_a = sample_pairs(half, seed, theta_max)
+    rng = np.random.default_rng(seed + 7919)
+    th = 0.5 * math.pi * rng.uniform(0.0, 1.0, half) ** 2
+    wi_b, wo_b = from_half_diff(th, rng.uniform(0.0, 2 * math.pi, half), rng.uniform(0.0, 0.5 * math.pi, half),
+                                rng.uniform(0.0, 2 * math.pi, half))
+    cos_max = math.cos(theta_max)
+    keep = (wi_b[:, 2] > cos_max) & (wo_b[:, 2] > cos_max)
+    accept = max(float(keep.mean()), 1.0 / half)
+    wi, wo = np.concatenate([wi_a, wi_b[keep]]), np.concatenate([wo_a, wo_b[keep]])
+    ang = angles_of(wi, wo)
+    p_a = 1.0 / (2.0 * math.pi * (1.0 - cos_max)) ** 2
+    n_a, n_b = wi_a.shape[0], int(keep.sum())
+    mixture = (n_a * p_a + n_b * _half_diff_density(ang[:, 0], ang[:, 1]) / accept) / (n_a + n_b)
+    return wi, wo, p_a / mixture

@@ -41,15 +41,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, as_directions
 from sim.errors import DirectionError
-from sim.geometry import from_half_diff
-from tables.codecs._factored_fit import (
-    KINDS, FitData, FitOptions, Factors, angles_of, fit_factors, model_values, region_residuals,
-)
-from tables.codecs._factored_kernels import factored_rows
+from tables.codecs._factored_fit import KINDS, FitData, FitOptions, Factors, fit_factors, model_values
+from tables.codecs._factored_kernels import angles_of, factored_rows, fit_samples
 from tables.codecs.base import EncodedTable, node_directions, payload_nbytes, read_array, table_like, write_array
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.h5tables import read_param, write_param
-from tables.metrics import THETA_MAX, cosine_weighted_rel_rmse, sample_pairs
+from tables.metrics import THETA_MAX, cosine_weighted_rel_rmse
 from tables.param import Parameterization
 from tables.table import Table
 
@@ -206,47 +203,28 @@ def _check_stored(where: str, stored: dict[str, NDArray], channels: int) -> None
 
 
 # ---------------------------------------------------------------------- fitting
-def _half_diff_density(theta_h: NDArray, theta_d: NDArray) -> NDArray[np.float64]:
-    """Solid-angle density (1/sr²) of pairs with √(θh/(π/2)), φh, θd, φd uniform.
+#: Regions of :func:`region_residuals`: name -> predicate on the angles (M, 4) in radians.
+REGIONS = {
+    "specular (θh < 10°)": lambda a: a[:, 0] < math.radians(10.0),
+    "glossy (10° ≤ θh < 30°)": lambda a: (a[:, 0] >= math.radians(10.0)) & (a[:, 0] < math.radians(30.0)),
+    "off-specular (θh ≥ 30°)": lambda a: a[:, 0] >= math.radians(30.0),
+    "grazing (θi or θo ≥ 70°)": lambda a: np.maximum(a[:, 2], a[:, 3]) >= math.radians(70.0),
+}
 
-    In the coordinates the density is 1/(π u) · 2/π · 1/(2π)² (u = √(θh/(π/2))), and
-    dωi dωo = 4 cosθd sinθh sinθd dθh dφh dθd dφd (Rusinkiewicz 1998's change of variables).
+
+def region_residuals(data: FitData, fac: Factors) -> dict[str, float]:
+    """Cosine-weighted relative RMS residual of the fit per region (and ``all``).
+
+    Each is ‖(f̂ - f) cosθi‖ / ‖f cosθi‖ under the samples' weights (the metric of
+    :func:`tables.metrics.cosine_weighted_rel_rmse`), restricted to the region.
     """
-    u = np.sqrt(np.maximum(theta_h, 0.0) / (0.5 * math.pi))
-    coord = 2.0 / (math.pi ** 2 * 4.0 * math.pi ** 2 * np.maximum(u, 1e-300))
-    jac = 4.0 * np.cos(theta_d) * np.sin(theta_h) * np.sin(theta_d)
-    return coord / np.maximum(jac, 1e-300)
-
-
-def fit_samples(n: int, seed: int = 0, theta_max: float = THETA_MAX) -> tuple[NDArray, NDArray, NDArray]:
-    """Direction pairs for a fit, and the importance weight of each for the metric's measure.
-
-    Half the pairs are uniform in solid angle over the θ < ``theta_max`` caps (density
-    p_a = 1/A², A the cap's solid angle: the measure of :func:`tables.metrics.sample_pairs`);
-    half have √(θh/(π/2)), φh, θd, φd uniform (:func:`_half_diff_density`, truncated to the
-    caps), so a sharp specular lobe is sampled densely.  Each pair's weight is p_a over the
-    mixture density, so weighted sums over the pairs estimate integrals over the caps.
-
-    Returns
-    -------
-    wi, wo : (m, 3) unit directions, m <= n (pairs of the second kind outside the caps dropped)
-    weight : (m,) importance weights, dimensionless
-    """
-    half = max(n // 2, 1)
-    wi_a, wo_a = sample_pairs(half, seed, theta_max)
-    rng = np.random.default_rng(seed + 7919)
-    th = 0.5 * math.pi * rng.uniform(0.0, 1.0, half) ** 2
-    wi_b, wo_b = from_half_diff(th, rng.uniform(0.0, 2 * math.pi, half), rng.uniform(0.0, 0.5 * math.pi, half),
-                                rng.uniform(0.0, 2 * math.pi, half))
-    cos_max = math.cos(theta_max)
-    keep = (wi_b[:, 2] > cos_max) & (wo_b[:, 2] > cos_max)
-    accept = max(float(keep.mean()), 1.0 / half)
-    wi, wo = np.concatenate([wi_a, wi_b[keep]]), np.concatenate([wo_a, wo_b[keep]])
-    ang = angles_of(wi, wo)
-    p_a = 1.0 / (2.0 * math.pi * (1.0 - cos_max)) ** 2
-    n_a, n_b = wi_a.shape[0], int(keep.sum())
-    mixture = (n_a * p_a + n_b * _half_diff_density(ang[:, 0], ang[:, 1]) / accept) / (n_a + n_b)
-    return wi, wo, p_a / mixture
+    r = model_values(data, fac) - data.f
+    out = {}
+    for name, pick in {"all": lambda a: np.ones(a.shape[0], bool), **REGIONS}.items():
+        sel = pick(data.angles)
+        den = float(np.sum(data.w[sel, None] * data.f[sel] ** 2))
+        out[name] = math.sqrt(float(np.sum(data.w[sel, None] * r[sel] ** 2)) / den) if den > 0 else 0.0
+    return out
 
 
 def fit_options(**kw: Any) -> FitOptions:

@@ -16,7 +16,8 @@ from sim.brdf import from_spec
 from sim.brdf.base import BRDF
 from tables import halfdiff3
 from tables.codecs import CodecError, CodecFormatError, FitError, encode, load
-from tables.codecs._factored_fit import FitData, FitOptions, angles_of, fit_factors, node_angles
+from tables.codecs._factored_fit import FitData, FitOptions, fit_factors
+from tables.codecs._factored_kernels import angles_of, node_angles
 from tables.codecs.factored import (
     FactoredBRDF, factored_from_brdf, factored_from_readings, fit_samples, readings_from_log,
 )
@@ -283,3 +284,16 @@ def test_a_diverging_fit_is_a_fit_error(monkeypatch):
     monkeypatch.setattr(fit, "update_table", blow_up)
     with pytest.raises(FitError, match="diverged"):
         fit_factors(data, FitOptions(nodes=(8, 8, 8, 8), iterations=3))
+
+
+def test_factored_codec_in_a_gonio_study(tmp_path):
+    """The study sweep takes the codec by name: one row (no interpolation method), bytes, error."""
+    from gonio.study import run_study
+
+    codec = {"codec": "factored", "nodes": [16, 8, 8, 8], "samples": 4096, "iterations": 3, "polish": 3}
+    result = run_study({"sample": "gold-ggx", "out": str(tmp_path), "resolutions": [4], "plans": ["reduced"],
+                        "integration_s": [0.01], "codecs": [codec], "methods": ["linear", "nearest"],
+                        "queries": 1000})
+    rows = [r for r in result.rows if r["codec"].startswith("factored")]
+    assert len(rows) == 1 and rows[0]["method"] == "-"
+    assert 0 < rows[0]["bytes"] < 1000 and 0.0 < rows[0]["cos_rel_rmse"] < 1.0
