@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-import re
 import sys
 import tempfile
 import time
@@ -22,31 +21,19 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "tables"))
 
-from gonio.crashtest import kill_and_resume  # noqa: E402
+from gonio.crashtest import EXAMPLES, kill_and_resume, shrunk_example  # noqa: E402
 from tables.fuzz import mutants, run_cases  # noqa: E402
 
-CAMPAIGNS = [("half_diff.toml", "half_diff.h5", {"n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}),
-             ("grid_reduced.toml", "grid_reduced.h5", {})]
 MEASURED = ROOT.parent / "shared" / "data" / "measured"
-
-
-def _campaign(tmp: pathlib.Path, example: str, sizes: dict[str, int]) -> pathlib.Path:
-    text = (ROOT / "examples" / example).read_text()
-    for key, n in sizes.items():
-        text = re.sub(rf"^{key} = \d+", f"{key} = {n}", text, flags=re.M)
-    folder = tmp / example.replace(".toml", "")
-    folder.mkdir()
-    (folder / example).write_text(text + "\n[instrument]\ntimeout_s = 10.0\n")
-    return folder / example
 
 
 def kills(n: int, seed: int, tmp: pathlib.Path) -> None:
     print(f"kill -9 at {n} seeded moments per campaign, then --resume")
     print(f"{'campaign':20s} {'run s':>6s} {'kills':>6s} {'open':>6s} {'resumed':>8s} {'identical':>10s}  phases")
-    for k, (example, output, sizes) in enumerate(CAMPAIGNS):
+    for k, (example, output, sizes) in enumerate(EXAMPLES):
         t0 = time.monotonic()
-        report = kill_and_resume(_campaign(tmp, example, sizes), output, "measured", n, seed + k,
-                                 tmp / f"runs{k}")
+        report = kill_and_resume(shrunk_example(example, sizes, tmp / f"campaign{k}"), output, "measured", n,
+                                 seed + k, tmp / f"runs{k}")
         print(f"{example:20s} {report.reference_s:6.1f} {len(report.outcomes):6d} "
               f"{report.count(lambda o: o.opened):6d} {report.count(lambda o: o.resumed):8d} "
               f"{report.count(lambda o: o.identical):10d}  {report.phases()}  ({time.monotonic() - t0:.0f} s)")
@@ -58,7 +45,7 @@ def kills(n: int, seed: int, tmp: pathlib.Path) -> None:
 def files(n: int, seed: int, tmp: pathlib.Path) -> None:
     from test_tables_fuzz import _seed_files
 
-    print(f"\nmutated files (bit flips, truncations, hostile attributes), each case bounded at 5 s")
+    print("\nmutated files (bit flips, truncations, hostile attributes), each case bounded at 5 s")
     groups = {"HDF5 (table, campaign, killed campaign)": _seed_files(tmp / "seeds")}
     measured = sorted(MEASURED.glob("cornell_astm/*.astm")) + sorted(MEASURED.glob("rgl/*.bsdf"))[:2]
     if measured:
