@@ -25,7 +25,8 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError
-from tables.h5safe import guarded, json_attr, open_read, probe
+from tables.h5probe import probe
+from tables.h5safe import guarded, json_attr, open_read
 from tables.lazy import LazyGrid
 from tables.param import Parameterization, from_description
 from tables.table import Table
@@ -275,7 +276,7 @@ def open(path: str | os.PathLike, lazy: bool | None = None,  # noqa: A001
     ``.h5``/``.hdf5`` campaign or table files give a :class:`TableFile`; a MERL
     ``.binary`` gives ``{stem: Table}``.  Other measured formats have their own readers in
     :mod:`tables.formats` (RGL ``.bsdf`` is a BRDF but not a grid; ASTM files are scattered).
-    With ``timeout_s`` an HDF5 file is first probed (:func:`tables.h5safe.probe`): a file
+    With ``timeout_s`` an HDF5 file is first probed (:func:`tables.h5probe.probe`): a file
     whose metadata HDF5 cannot read within that time is refused with a StoreError.
     """
     p = os.fspath(path)

@@ -42,7 +42,8 @@ from numpy.typing import NDArray
 
 from tables.atomic import acquire_lock, check_lock, remove_stale_temps, replace, temp_name
 from tables.errors import StoreError
-from tables.h5safe import cleared_copy, guarded, json_attr, open_read, probe, read_superblock
+from tables.h5probe import probe
+from tables.h5safe import cleared_copy, guarded, json_attr, open_read, read_superblock
 from tables.h5tables import FORMAT_NAME, FORMAT_VERSION, software_version, write_table_group
 
 LOG = "/log/readings"
@@ -376,7 +377,7 @@ def _stored_spec(f: h5py.File) -> dict:
 class CampaignReader:
     """Read-only follower of a campaign file, safe while a writer is appending (SWMR).
 
-    ``timeout_s``: probe the file first (:func:`tables.h5safe.probe`), for files from elsewhere.
+    ``timeout_s``: probe the file first (:func:`tables.h5probe.probe`), for files from elsewhere.
     """
 
     def __init__(self, path: str | os.PathLike, timeout_s: float | None = None) -> None:

@@ -7,7 +7,7 @@ import os
 
 
 #: Seconds HDF5 may take on a file's metadata before the file is refused as damaged (a sound
-#: file takes milliseconds; see tables.h5safe.probe).
+#: file takes milliseconds; see tables.h5probe.probe).
 PROBE_S = 10.0
 
 
@@ -21,7 +21,8 @@ def _log_lines(path: str) -> list[str]:
     """Log summary lines; a running campaign is read through a SWMR reader and not disturbed."""
     import numpy as np
 
-    from tables.h5safe import guarded, open_read, probe
+    from tables.h5probe import probe
+    from tables.h5safe import guarded, open_read
     from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_RETRIED, FLAG_SATURATED, LOG, CampaignReader
 
     probe(path, PROBE_S)
