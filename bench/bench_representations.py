@@ -57,8 +57,7 @@ FACTORED = [
     ("factored 90/32 1 lobe f16", {"nodes": (90, 32, 32, 32), "eps": INF}),
     ("factored 90/32 1 lobe rel. f16", {"nodes": (90, 32, 32, 32), "eps": 1.0}),
     ("factored 90/32 2 lobes f16", {"nodes": (90, 32, 32, 32), "eps": INF, "lobes": 2}),
-    ("factored 128/48 3 lobes f32", {"nodes": (128, 48, 48, 48), "eps": INF, "lobes": 3,
-                                     "precision": "float32"}),
+    ("factored 90/32 3 lobes f16", {"nodes": (90, 32, 32, 32), "eps": INF, "lobes": 3, "polish": 12}),
 ]
 QUICK = {"factored 32/16 1 lobe f16", "factored 90/32 1 lobe f16", "factored 90/32 2 lobes f16"}
 #: Grid codecs: (label, halfdiff3 shape, codec, params).
@@ -68,7 +67,6 @@ GRIDS = [
     ("quantized log-u16 16x16x2·16", (16, 16, 16), "quantized", {"mode": "log-u16", "step": 1 / 12, "eps": 1e-2}),
     ("quantized log-u16 32x32x2·32", (32, 32, 32), "quantized", {"mode": "log-u16", "step": 1 / 12, "eps": 1e-2}),
     ("lowrank r4 45x45x2·45", (45, 45, 45), "lowrank", {"rank": 4}),
-    ("lowrank r10 90x90x2·90", (90, 90, 90), "lowrank", {"rank": 10}),
     ("fit ggx 45x45x2·45", (45, 45, 45), "fit", {"model": "ggx"}),
 ]
 QUICK_GRIDS = {"quantized log-u16 16x16x2·16", "lowrank r4 45x45x2·45", "fit ggx 45x45x2·45"}
@@ -111,7 +109,7 @@ def print_material(name: str, bound: float, rows: list[dict]) -> None:
     print(f"\n== {name}: non-reciprocity bound (error of (f + fᵀ)/2) {bound:.2%}")
     print(f"   {'representation':34s} {'bytes':>9s} {'error':>8s} {'wall s':>7s}")
     for r in sorted(rows, key=lambda r: r["bytes"]):
-        print(f"   {r['label']:34s} {r['bytes']:9,d} {r['error']:8.2%} {r['wall_s']:7.1f}  {r['note']}")
+        print(f"   {r['label']:34s} {r['bytes']:9,d} {r['error']:8.2%} {r['wall_s']:7.1f}  {r['note']}", flush=True)
     front = pareto(rows)
     print("   rate-distortion front: " + ", ".join(f"{r['bytes']:,} B -> {r['error']:.2%}" for r in front))
     for anchor, nbytes in ANCHORS:
@@ -190,6 +188,22 @@ def plot(results: dict[str, tuple[float, list[dict]]], path: pathlib.Path) -> No
     print(f"\nplot: {path}")
 
 
+def speed(material, samples: int, n: int = 1 << 19) -> None:
+    """Queries per second of ``eval`` (one thread): factored models against a linear table."""
+    wi, wo = sample_pairs(n, seed=7)
+    models = [("table 90x90x2·90, linear", Table.from_brdf(material, layout_for(material, 90, 90, 90)))]
+    for lobes in (1, 2):
+        models.append((f"factored 90/32, {lobes} lobe(s)",
+                       factored_from_brdf(material, samples=samples, seed=11, nodes=(90, 32, 32, 32), lobes=lobes,
+                                          eps=INF, iterations=3, polish=3)))
+    print("\n== eval speed (one thread, random pairs)")
+    for label, model in models:
+        model.eval(wi[:1024], wo[:1024])
+        start = time.perf_counter()
+        model.eval(wi, wo)
+        print(f"   {label:28s} {n / (time.perf_counter() - start) / 1e6:6.2f} Mqueries/s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--materials", default="", help="comma-separated stems (default: all 8)")
@@ -219,6 +233,8 @@ def main() -> None:
             results[path.stem] = (bound, rows)
             print_material(path.stem, bound, rows)
     summarize(results)
+    with single_threaded():
+        speed(read_rgl(paths[0]), args.samples)
     plot(results, pathlib.Path(args.plot))
     print(f"wall {time.perf_counter() - start:.0f} s")
 

@@ -75,7 +75,12 @@ def hat(theta, p, n):
     node (the factor is constant past its ends).  Needs n >= 2.
     """
     x = min(max(theta / HALF_PI, 0.0), 1.0)
-    u = math.exp(p * math.log(x)) if x > 0.0 else 0.0
+    if p == 1.0:  # the common warps without exp/log
+        u = x
+    elif p == 0.5:
+        u = math.sqrt(x)
+    else:
+        u = math.exp(p * math.log(x)) if x > 0.0 else 0.0
     pos = u * (n - 1)
     k = min(int(pos), n - 2)
     return k, pos - k

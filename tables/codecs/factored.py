@@ -29,7 +29,6 @@ it changes f by less than 0.1 % (cosine-weighted relative RMSE on the fit sample
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import asdict, replace
@@ -43,7 +42,7 @@ from sim.brdf.base import BRDF, as_directions
 from sim.errors import DirectionError
 from tables.codecs._factored_fit import KINDS, FitData, FitOptions, Factors, fit_factors, model_values
 from tables.codecs._factored_kernels import angles_of, factored_rows, fit_samples
-from tables.codecs.base import EncodedTable, node_directions, payload_nbytes, read_array, table_like, write_array
+from tables.codecs.base import EncodedTable, node_directions, read_array, table_like, write_array
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.h5tables import read_param, write_param
 from tables.metrics import THETA_MAX, cosine_weighted_rel_rmse
@@ -66,14 +65,16 @@ def _quantized(factors: Factors, dtype: type) -> tuple[dict[str, NDArray], Facto
     lobes, channels = factors.lobes, factors.rho_d.size
     kinds = KINDS[:3] if factors.reciprocal else KINDS
     amplitude = np.ones((lobes, channels))
-    stored, decoded = {}, []
+    stored = {}
     for kind, tab in zip(kinds, factors.tables):
         top = tab.max(axis=2, keepdims=True)
         top = np.where(top > 0.0, top, 1.0)
         stored[kind] = (tab / top).astype(dtype)
         amplitude *= np.broadcast_to(top[:, :, 0], (lobes, channels))
-        decoded.append(stored[kind].astype(np.float64))
     stored["amplitude"] = amplitude.astype(np.float32)
+    if not np.all(np.isfinite(stored["amplitude"])) or not np.all(np.isfinite(factors.rho_d.astype(dtype))):
+        raise CodecError(f"a lobe amplitude or ρd is beyond {np.dtype(dtype).name} / float32 range: "
+                         f"{amplitude.max():.3g}, {factors.rho_d.max():.3g}")
     stored["rho_d"] = factors.rho_d.astype(dtype)
     stored["warp"] = factors.warp.astype(dtype)
     return stored, _decoded(stored, factors.reciprocal)
@@ -158,15 +159,6 @@ class FactoredBRDF(EncodedTable):
         param = read_param(group) if "axes" in group else None
         return cls(_decoded(stored, reciprocal), precision, param, params)
 
-    @property
-    def nbytes(self) -> int:
-        """Stored bytes of every number (datasets as written, after any filter)."""
-        if self._nbytes is None:
-            with h5py.File(io.BytesIO(), "w") as f:
-                self.to_hdf5(f.create_group("t"))
-                self._nbytes = payload_nbytes(f["t"])
-        return self._nbytes
-
     # ------------------------------------------------------------------ queries
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         fac = self.factors
@@ -244,6 +236,9 @@ def fit_options(**kw: Any) -> FitOptions:
     opts = replace(FitOptions(), **{k: (tuple(v) if isinstance(v, list) else v) for k, v in kw.items()})
     _check_int("lobes", opts.lobes, 1, 4)
     _check_int("iterations", opts.iterations, 1, 1000)
+    _check_int("polish", opts.polish, 0, 1000)
+    if not isinstance(opts.stretch, (bool, np.bool_)):
+        raise CodecError(f"stretch must be True or False; got {opts.stretch!r}")
     if len(opts.nodes) != 4:
         raise CodecError(f"nodes must be one int or 4 (D, F, G, G'); got {opts.nodes!r}")
     for kind, n in zip(KINDS, opts.nodes):

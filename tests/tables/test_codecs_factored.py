@@ -110,8 +110,9 @@ def test_two_lobes_fit_a_clear_coat_that_one_lobe_does_not():
                                  "fresnel": {"dielectric": {"eta": 1.5}}}},
         {"weight": 0.5, "brdf": {"model": "microfacet", "distribution": "ggx", "alpha": 0.4,
                                  "fresnel": {"conductor": {"material": "Cu"}}}}]})
-    one = factored_from_brdf(coat, samples=1 << 14, nodes=(64, 16, 16, 16), iterations=10)
-    two = factored_from_brdf(coat, samples=1 << 14, nodes=(64, 16, 16, 16), iterations=10, lobes=2)
+    kw = {"samples": 1 << 14, "nodes": (64, 16, 16, 16), "iterations": 10, "polish": 10}
+    one = factored_from_brdf(coat, **kw)
+    two = factored_from_brdf(coat, lobes=2, **kw)
     e1, e2 = _error(coat, one), _error(coat, two)
     assert e2 < 0.5 * e1 and e2 < 0.03, (e1, e2)
     assert two.factors.warp[0, 0] != two.factors.warp[1, 0]  # each lobe its own θh warp
