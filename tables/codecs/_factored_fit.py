@@ -495,6 +495,7 @@ def fit_factors(data: FitData, opts: FitOptions) -> tuple[Factors, list[float]]:
     W = weights(data, opts.eps)
     fac = _initial(data.f.shape[1], opts)
     history: list[float] = []
+    best: tuple[float, list[NDArray]] | None = None
     for active in range(1, opts.lobes + 1):
         update_table(data, fac, W, 0, active, opts.smooth, slot_values(data, fac))  # the new lobe's D
         if opts.warp_h == "auto":  # a few sweeps on the √ warp measure the lobe, then its own warp
@@ -503,4 +504,17 @@ def fit_factors(data: FitData, opts: FitOptions) -> tuple[Factors, list[float]]:
             _rewarp(fac, lobe, lobe_warp(half_width(fac.tables[0][lobe].max(axis=0), fac.warp[lobe, 0])))
         history += _sweeps(data, fac, W, active, opts)
         history += polish(data, fac, W, active, opts)
+        best = _keep_best(data, fac, W, best)  # a lobe that fits worse (a poorer optimum) goes off
     return fac, history
+
+
+def _keep_best(data: FitData, fac: Factors, W: NDArray, best: tuple[float, list[NDArray]] | None):
+    """The (cost, state) of the better of ``fac`` and ``best``; ``fac`` is set to it.
+
+    Lobes are added one at a time from D = 0, so the state before a lobe was added is a
+    valid model with that lobe off: the fit never returns more lobes that fit worse."""
+    now = cost(data, fac, W)
+    if best is not None and not now < best[0]:
+        _set_state(fac, best[1])
+        return best
+    return now, _state(fac)

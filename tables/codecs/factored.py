@@ -1,30 +1,35 @@
 """Factored codec: a non-parametric microfacet model of tabulated 1-D factors.
 
 Per channel c (Bagher, Snyder & Nowrouzezahrai 2016, "A Non-Parametric Factor Microfacet
-Model for Isotropic BRDFs", ACM TOG 35(5), Eq. 1, with a detector-side masking table and
-several lobes):
+Model for Isotropic BRDFs", ACM TOG 35(5), Eq. 1, with a detector-side masking table,
+several lobes and an elliptical D):
 
-    f_c(wi, wo) = ρd_c/π + Σ_l D_lc(θh) F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo)
+    f_c(wi, wo) = ρd_c/π + Σ_l D_lc(θh') F_lc(θd) G_l(θi) G'_l(θo) / (4 cosθi cosθo),
+    θh' = θh sqrt(cos²ψ + sin²ψ / s_l²)
 
-Each factor is a table on nodes uniform in u = (θ/(π/2))^p, linear in u; θh takes the
-square-root warp (p = 1/2, as Bagher et al. 2016 Sec. 4 and the MERL layout) or a
-lobe-adapted p (``warp_h="auto"``: a quarter of the nodes within two half-widths of the
-peak, so a sharp lobe gets its nodes).  G' is a table of its own unless ``reciprocal``:
-measured data are not reciprocal, and with G' ≠ G the model is not either.  Several lobes
-(``lobes=2``: a clear coat over a base) are fitted one after the other.
+with ψ the azimuth of wi about h from the plane of n and h and s_l a fitted stretch per
+lobe (s = 1 is Bagher's isotropic D(θh); the RGL clear coats fit s ≈ 2: their lobes are
+about twice as wide across that plane as in it).  Each factor is a table on nodes uniform
+in u = (θ/(π/2))^p, linear in u; θh takes the square-root warp (p = 1/2, as Bagher et al.
+2016 and the MERL layout) or a lobe-adapted p (``warp_h="auto"``: a quarter of the nodes
+within two half-widths of the peak, so a sharp lobe gets its nodes).  G' is a table of
+its own unless ``reciprocal``: measured data are not reciprocal, and with G' ≠ G the model
+is not either.  Several lobes (``lobes=2``: a clear coat over a base) are fitted one after
+the other.  Not built: the 2-D D(θh, φh) of anisotropic data.
 
 Fitting (:mod:`._factored_fit`): weighted alternating non-negative least squares in a
-relative-error space with a smoothness prior, from a :class:`tables.Table`
+relative-error (``eps``) or the cosine-weighted L2 (``eps=inf``) space with a smoothness
+prior, then a joint Levenberg-Marquardt polish; from a :class:`tables.Table`
 (:func:`encode_factored`), from any BRDF (:func:`factored_from_brdf`) or from scattered
 readings (:func:`factored_from_readings`, :func:`readings_from_log` for a campaign's log).
 The fit reports its residual by region in ``params["residual"]``.
 
 Storage: every number is a dataset and counts in :attr:`FactoredBRDF.nbytes`, at the
 precision stored: the factor tables normalized to a largest node of 1 per lobe (and
-channel) in ``float16`` or ``float32``, ρd and the warp exponents in the same precision,
-and one float32 amplitude per lobe and channel.  ``precision="auto"`` takes float16 when
-it changes f by less than 0.1 % (cosine-weighted relative RMSE on the fit samples).
-``eval`` evaluates exactly what is stored (one numba kernel, no grid lookup).
+channel) in ``float16`` or ``float32``, ρd, the warp exponents and stretches in the same
+precision, and one float32 amplitude per lobe and channel.  ``precision="auto"`` takes
+float16 when it changes f by less than 0.1 % (cosine-weighted relative RMSE on the fit
+samples).  ``eval`` evaluates exactly what is stored (one numba kernel, no grid lookup).
 """
 
 from __future__ import annotations
