@@ -1,12 +1,18 @@
 """Benchmark: every codec on 90x90x180x3 tables (the MERL layout): size, speed and error.
 
 For each material (a GGX gold and the real RGL-EPFL materials, resampled at the nodes of
-``halfdiff3(90, 90, 180)``) and each codec configuration, prints: stored bytes (payload
+the layout their declared symmetries allow, :func:`tables.param.layout_for`: the MERL
+layout ``halfdiff3(90, 90, 180)`` for the gold, the unfolded ``halfdiff3u(90, 90, 360)``
+for the measured materials, which never declare reciprocity) and each codec configuration, prints: stored bytes (payload
 after the HDF5 filters, :attr:`EncodedTable.nbytes`), the ratio to raw MERL float64
 (34,992,012 bytes), encode and decode wall seconds, Mqueries/s of ``eval`` on the encoded
 form (``--queries`` random pairs), and the metrics of :func:`tables.metrics.compare`
-against the 90x90x180 table (cosine-weighted relative RMSE, θ < 80°; log RMSE; max
-relative error; albedo error; PSNR in dB of a 64 x 64 point-lit sphere, linear RGB).
+against the sample itself, the analytic model or the RGL file's own reader (cosine-weighted
+relative RMSE, θ < 80°; the lobe-sampled relative RMSE over the whole hemispheres; log
+RMSE; max relative error; albedo error; PSNR in dB of a 64 x 64 point-lit sphere, linear
+RGB).  The column ``vsTab`` is the cosine-weighted RMSE against the resampled
+90x90x180 table, labelled as such: it shows how much of the error is the codec's and how
+much the layout's.
 Queries are timed on one thread (``single_threaded``: on this shared 2-core machine threads
 only add contention).  A summary averages the RGL materials per codec and marks
 the configurations meeting the issue's goal (<= 1 % of raw at <= 2 % cos-weighted RMSE).
@@ -15,7 +21,7 @@ The PCA basis (Nielsen et al. 2015 mapping; 100 Ngan presets + 30 analytic sampl
 built on ``halfdiff3(45, 45, 90)``: the full MERL layout would need ~4.5 GB of training
 matrix.  Its shared bytes are printed once; per material it stores k float32 numbers.
 
-Run: ``.venv/bin/python bench/bench_codecs.py [--materials N] [--queries 1000000]``
+Run: ``.venv/bin/python bench/bench_codecs.py [--materials N] [--queries 1000000] [--codecs LABEL ...]``
 """
 
 from __future__ import annotations
@@ -32,7 +38,9 @@ from tables import Table, halfdiff3
 from tables.codecs import build_basis, encode, training_brdfs
 from tables.codecs.base import node_directions
 from tables.codecs.threads import single_threaded
+from tables.errors import TableError
 from tables.metrics import compare, sample_pairs
+from tables.param import layout_for
 
 RAW_MERL = 34_992_012
 RGL = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data" / "measured" / "rgl"
@@ -61,22 +69,27 @@ def label(codec: str, params: dict) -> str:
 
 
 def tabulate(brdf, shape=(90, 90, 180)) -> Table:
-    param = halfdiff3(*shape)
+    """The sample on the MERL-resolution layout its symmetries allow: halfdiff3 for a
+    reciprocal model, the unfolded halfdiff3u (90 x 90 x 360) for measured materials."""
+    param = layout_for(brdf, *shape)
     wi, wo = node_directions(param)
     return Table(param, brdf.eval(wi, wo).reshape(param.shape + (brdf.channels,)))
 
 
-def materials(limit: int | None) -> list[tuple[str, Table]]:
-    out = [("ggx-gold a=0.1", tabulate(Microfacet(Distribution("ggx", 0.1, 0.1), Fresnel.metal("Au"))))]
+def materials(limit: int | None) -> list[tuple[str, object, Table]]:
+    """(name, the sample itself, its 90x90x180 table) per material."""
+    gold = Microfacet(Distribution("ggx", 0.1, 0.1), Fresnel.metal("Au"))
+    out = [("ggx-gold a=0.1", gold, tabulate(gold))]
     if RGL.exists():
         from tables.formats.rgl import read_rgl
 
         for path in sorted(RGL.glob("*.bsdf"))[:limit]:
-            out.append((path.stem, tabulate(read_rgl(path))))
+            material = read_rgl(path)
+            out.append((path.stem, material, tabulate(material)))
     return out
 
 
-def run_one(table: Table, codec: str, params: dict, basis, queries: tuple) -> dict:
+def run_one(truth, table: Table, codec: str, params: dict, basis, queries: tuple) -> dict:
     kw = dict(params)
     if codec == "pca":
         kw["basis"] = basis
@@ -94,35 +107,45 @@ def run_one(table: Table, codec: str, params: dict, basis, queries: tuple) -> di
         mq = wi.shape[0] / (time.perf_counter() - t0) / 1e6
     row = {"bytes": enc.nbytes, "ratio": enc.nbytes / RAW_MERL, "encode_s": enc.encode_seconds,
            "decode_s": decode_s, "mq_s": mq}
-    row.update(compare(table, enc, n=1 << 16, seed=1, images=True))
+    row.update(compare(truth, enc, n=1 << 16, seed=1, images=True))
+    row["vs_table"] = compare(table, enc, n=1 << 16, seed=1, albedo=False)["cos_rel_rmse"]
     return row
 
 
 HEADER = (f"{'codec':34s} {'bytes':>10s} {'% raw':>8s} {'enc s':>7s} {'dec s':>7s} {'Mq/s':>6s} "
-          f"{'cosRMSE':>8s} {'logRMSE':>8s} {'maxRel':>8s} {'albedo':>7s} {'PSNR':>6s}")
+          f"{'cosRMSE':>8s} {'lobeRMSE':>8s} {'logRMSE':>8s} {'maxRel':>8s} {'albedo':>7s} {'PSNR':>6s} {'vsTab':>7s}")
 
 
 def fmt(name: str, r: dict) -> str:
     return (f"{name:34s} {r['bytes']:10d} {100 * r['ratio']:8.4f} {r['encode_s']:7.2f} {r['decode_s']:7.2f} "
-            f"{r['mq_s']:6.1f} {r['cos_rel_rmse']:8.4f} {r['log_rmse']:8.4f} {r['max_rel_error']:8.3g} "
-            f"{r['albedo_error']:7.4f} {min(r['psnr_db'], 999.0):6.1f}")
+            f"{r['mq_s']:6.1f} {r['cos_rel_rmse']:8.4f} {r['lobe_rel_rmse']:8.4f} {r['log_rmse']:8.4f} "
+            f"{r['max_rel_error']:8.3g} {r['albedo_error']:7.4f} {min(r['psnr_db'], 999.0):6.1f} {r['vs_table']:7.4f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--materials", type=int, default=None, help="number of RGL materials (default all)")
     ap.add_argument("--queries", type=int, default=1_000_000)
+    ap.add_argument("--codecs", nargs="*", default=None,
+                    help="only the configurations whose label contains one of these (e.g. 'lossless' 'step=0.0625')")
     args = ap.parse_args()
+    configs = [c for c in CONFIGS if not args.codecs or any(k in label(*c) for k in args.codecs)]
     queries = sample_pairs(args.queries, seed=9, theta_max=np.pi / 2)
     t0 = time.perf_counter()
-    basis = build_basis(training_brdfs(), halfdiff3(45, 45, 90), n_components=16)
-    print(f"PCA basis: 130 training materials on halfdiff3(45, 45, 90), 16 components, "
-          f"{basis.nbytes:,} shared bytes, built in {time.perf_counter() - t0:.1f} s")
+    basis = None
+    if any(codec == "pca" for codec, _ in configs):
+        basis = build_basis(training_brdfs(), halfdiff3(45, 45, 90), n_components=16)
+        print(f"PCA basis: 130 training materials on halfdiff3(45, 45, 90), 16 components, "
+              f"{basis.nbytes:,} shared bytes, built in {time.perf_counter() - t0:.1f} s")
     results: dict[str, list[dict]] = {}
-    for name, table in materials(args.materials):
-        print(f"\n## {name}  (90x90x180x3 table; raw MERL float64 = {RAW_MERL:,} bytes)\n{HEADER}")
-        for codec, params in CONFIGS:
-            r = run_one(table, codec, params, basis, queries)
+    for name, truth, table in materials(args.materials):
+        print(f"\n## {name}  ({table.param!r} x3 table; % raw is of raw MERL float64 = {RAW_MERL:,} bytes)\n{HEADER}")
+        for codec, params in configs:
+            try:
+                r = run_one(truth, table, codec, params, basis, queries)
+            except TableError as exc:  # e.g. the PCA basis lives on the folded layout
+                print(f"{label(codec, params):34s} n/a on {table.param.kind}: {str(exc)[:80]}", flush=True)
+                continue
             print(fmt(label(codec, params), r), flush=True)
             if not name.startswith("ggx"):
                 results.setdefault(label(codec, params), []).append(r)
