@@ -16,20 +16,26 @@ preview, the final compaction) it
    uncertainty) with the reference's, bit for bit.
 
 Children are forked rather than spawned so that each moment costs a campaign, not an
-interpreter start and the numba cache loads; they run at most ``parallel`` at a time.
+interpreter start and the numba cache loads; they run at most ``parallel`` at a time.  The
+forking process is itself a fresh interpreter (``python -m gonio.crashtest``): numba's
+OpenMP layer kills a forked child with SIGTERM ("fork() called from a process already
+using GNU OpenMP") once the parent has run a parallel kernel, as a test process has.
 Used by ``tests/gonio/test_gonio_crash.py`` and ``bench/bench_reliability.py``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import random
 import re
 import shutil
 import signal
+import subprocess
+import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -204,6 +210,26 @@ def kill_and_resume(campaign: pathlib.Path, output: str, table: str, moments: in
                     scratch: pathlib.Path, parallel: int = 2, timeout_s: float = 300.0) -> Report:
     """Kill ``gonio run campaign`` at ``moments`` seeded instants and check every resume.
 
+    Runs :func:`harness` in a fresh interpreter (see the module docstring) and returns its
+    report; the parameters are :func:`harness`'s.
+    """
+    args = {"campaign": str(pathlib.Path(campaign).resolve()), "output": output, "table": table, "moments": moments,
+            "seed": seed, "scratch": str(pathlib.Path(scratch).resolve()), "parallel": parallel, "timeout_s": timeout_s}
+    root = pathlib.Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "gonio.crashtest"], input=json.dumps(args), capture_output=True,
+                          text=True, env=env, cwd=root, timeout=timeout_s * (2 * moments + 4))
+    if proc.returncode != 0:
+        raise RuntimeError(f"the kill harness failed (exit {proc.returncode}): {proc.stderr[-2000:]}")
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    return Report(data["campaign"], data["reference_s"], [Outcome(**o) for o in data["outcomes"]])
+
+
+def harness(campaign: pathlib.Path, output: str, table: str, moments: int, seed: int,
+            scratch: pathlib.Path, parallel: int = 2, timeout_s: float = 300.0) -> Report:
+    """Kill ``gonio run campaign`` at ``moments`` seeded instants and check every resume
+    (in this process, which must not have run a numba parallel kernel).
+
     Parameters
     ----------
     campaign : the campaign TOML (its folder is copied per run, so ``output`` is relative)
@@ -214,7 +240,7 @@ def kill_and_resume(campaign: pathlib.Path, output: str, table: str, moments: in
     parallel : runs at a time
     timeout_s : bound on every child
     """
-    campaign = pathlib.Path(campaign)
+    campaign, scratch = pathlib.Path(campaign), pathlib.Path(scratch)
     ref_dirs = [scratch / f"reference{k}" for k in range(parallel)]
     for ref_dir in ref_dirs:
         shutil.copytree(campaign.parent, ref_dir, dirs_exist_ok=True)
@@ -290,3 +316,9 @@ def _resume_all(jobs: list, name: str, output: str, table: str, reference, paral
             outcome.identical = not outcome.problem
             if outcome.identical:
                 shutil.rmtree(slot.workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":  # the fresh interpreter of kill_and_resume: arguments on stdin, report on stdout
+    _report = harness(**json.loads(sys.stdin.read()))
+    print(json.dumps({"campaign": _report.campaign, "reference_s": _report.reference_s,
+                      "outcomes": [asdict(o) for o in _report.outcomes]}))

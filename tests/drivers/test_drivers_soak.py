@@ -31,6 +31,7 @@ LATE = dict(
 DEVICE_FAULTS = {
     "StallError", "LimitError", "NotHomedError", "DeviceResetError", "SaturationError",
     "DriverTimeoutError",  # five lost attempts in a row: a loaded machine's 0.05 s timeouts
+    "RejectedError",  # RJ NODATA: a FETC? right after an injected detector reset lost the reading
 }
 
 
