@@ -41,7 +41,17 @@ def truth(mock_only):
 
 
 @pytest.fixture
-def motion(truth):
+def warm_motion(truth):
+    """One fault-free move with a generous timeout, so that the mock's motion kernels are
+    loaded from the numba cache (0.3-1 s in a fresh process) before any FAST-timeout test:
+    otherwise the first move of the process costs more than FAST's 5 x 0.05 s budget."""
+    with MotionController(truth.ports["motion"], timeout=30.0, retries=1) as m:
+        m.home()
+        m.move_to(POSE)
+
+
+@pytest.fixture
+def motion(truth, warm_motion):
     with MotionController(truth.ports["motion"], **FAST) as m:
         m.home()
         yield m
