@@ -242,8 +242,11 @@ def harness(campaign: pathlib.Path, output: str, table: str, moments: int, seed:
     """
     campaign, scratch = pathlib.Path(campaign), pathlib.Path(scratch)
     ref_dirs = [scratch / f"reference{k}" for k in range(parallel)]
-    for ref_dir in ref_dirs:
+    for ref_dir in ref_dirs + [scratch / "warm-up"]:
         shutil.copytree(campaign.parent, ref_dir, dirs_exist_ok=True)
+    # an untimed run first: in a fresh clone it compiles the numba kernels (a minute), which
+    # would stretch the reference's time and put every kill after the run's end
+    _wait(_child(["run", campaign.name], scratch / "warm-up"), timeout_s)
     t0 = time.monotonic()  # timed ``parallel`` at once, as the killed runs go, so the moments span them
     pids = [_child(["run", campaign.name], ref_dir) for ref_dir in ref_dirs]
     codes = [_wait(pid, timeout_s) for pid in pids]
