@@ -21,4 +21,6 @@ def test_kill_at_50_moments_then_resume_is_bit_identical(tmp_path, example, outp
     assert not bad, bad[:5]
     phases = report.phases()
     assert phases.get("start-up", 0) and phases.get("acquisition", 0), phases
-    assert phases.get("gridding", 0) + phases.get("finishing", 0) > 0, phases
+    # after the log is complete: gridding, the error and preview, compaction, or the run's end
+    # (grid_reduced's finishing window is short; bench_reliability.py reports each phase)
+    assert phases.get("gridding", 0) + phases.get("finishing", 0) + phases.get("after close", 0) > 0, phases
