@@ -45,7 +45,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import BRDF, as_directions
 from sim.errors import DirectionError
-from tables.codecs._factored_fit import KINDS, FitData, FitOptions, Factors, fit_factors, model_values
+from tables.codecs._factored_fit import KINDS, FitData, FitOptions, Factors, model_values
+from tables.codecs._factored_polish import fit_factors
 from tables.codecs._factored_kernels import angles_of, factored_rows, fit_samples
 from tables.codecs.base import EncodedTable, node_directions, read_array, table_like, write_array
 from tables.codecs.errors import CodecError, CodecFormatError

@@ -16,7 +16,8 @@ from sim.brdf import from_spec
 from sim.brdf.base import BRDF
 from tables import halfdiff3
 from tables.codecs import CodecError, CodecFormatError, FitError, encode, load
-from tables.codecs._factored_fit import FitData, FitOptions, fit_factors
+from tables.codecs._factored_fit import FitData, FitOptions
+from tables.codecs._factored_polish import fit_factors
 from tables.codecs._factored_kernels import angles_of, node_angles
 from tables.codecs.factored import (
     FactoredBRDF, factored_from_brdf, factored_from_readings, fit_samples, readings_from_log,
