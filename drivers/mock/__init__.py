@@ -106,6 +106,9 @@ def serve(
 
             sample = Lambertian(0.5)
         instrument = VirtualInstrument(sample, config=config, seed=seed)
+    from drivers.mock import simapi
+
+    simapi.warm_kernels(instrument)  # compile before a client's first, short-timeout command
     server = MockServer(build_firmwares(instrument, time_scale, faults), baudrate, tcp, host, tcp_ports, chain)
     server.instrument = instrument
     return server

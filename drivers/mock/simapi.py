@@ -72,8 +72,12 @@ def clear_faults(inst: Any) -> None:
 
 
 def arm_fault(inst: Any, kind: str, targets: dict[str, float], fraction: float) -> None:
-    """Make the next move of the first of ``targets`` stall or hit a limit switch."""
-    getattr(inst, FAULT_HOOKS[kind])(sorted(targets)[0], fraction)
+    """Make the next move of the axis of ``targets`` that travels farthest stall or hit a
+    limit switch (an axis whose encoder differs from its target by a step may not move at
+    all, and a fault armed on it would wait silently for a later move)."""
+    here = inst.positions()
+    axis = max(sorted(targets), key=lambda a: abs(targets[a] - here[a]))
+    getattr(inst, FAULT_HOOKS[kind])(axis, fraction)
 
 
 def reset_motion(inst: Any) -> None:
@@ -138,3 +142,32 @@ def n_channels(inst: Any) -> int:
 def monitor_values(inst: Any) -> list[float]:
     """A monitor photodiode reading (A), one value per selected channel."""
     return [float(v) for v in inst.monitor()]
+
+
+# -- start-up ------------------------------------------------------------------------------
+#: A pose inside every default soft limit, for the warm-up.
+_WARM_POSE = {"light_theta": 0.6, "light_phi": 0.5, "detector_theta": 0.5, "detector_phi": 3.6}
+
+
+def warm_kernels(inst: Any) -> None:
+    """Run a throwaway twin of ``inst`` through a home, a move, a stalled move, a reading
+    and a batch, so that the numba kernels behind the firmware's commands are compiled (or
+    loaded from the cache) before the first client command arrives.
+
+    On a fresh clone that costs seconds (0.3-1 s with a warm cache), which a real
+    controller's first reply never does: without it, a client's first command with a
+    short timeout would time out on the mock alone.  ``inst`` itself is not touched.
+    """
+    twin = type(inst)(inst.sample, config=inst.config, seed=inst.seed)
+    twin.home()
+    twin.wait()
+    twin.move_to(_WARM_POSE)
+    twin.wait()
+    twin.set_lamp(True)
+    twin.set_shutter(True)
+    twin.measure()
+    twin.measure_batch([[0.5, 0.4, 0.4, 3.5]])
+    twin.inject_stall(sorted(_WARM_POSE)[0], 0.5)
+    twin.move_to({a: v - 0.1 for a, v in _WARM_POSE.items()})
+    twin.wait()
+

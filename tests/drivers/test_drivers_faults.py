@@ -42,12 +42,19 @@ def truth(mock_only):
 
 @pytest.fixture
 def warm_motion(truth):
-    """One fault-free move with a generous timeout, so that the mock's motion kernels are
-    loaded from the numba cache (0.3-1 s in a fresh process) before any FAST-timeout test:
-    otherwise the first move of the process costs more than FAST's 5 x 0.05 s budget."""
+    """A fault-free and a stalled move with a generous timeout, so that the mock's motion
+    kernels (the stall path has its own, ``trapezoid_time_at``) are compiled or loaded from the
+    numba cache (0.3-2 s on a fresh clone) before any FAST-timeout test: otherwise the first
+    such move of the process costs more than FAST's 5 x 0.05 s budget."""
     with MotionController(truth.ports["motion"], timeout=30.0, retries=1) as m:
         m.home()
         m.move_to(POSE)
+        faults(truth, "motion", stall=1.0)
+        with pytest.raises(StallError):
+            m.move_to(dict(POSE, light_theta=0.3))
+        faults(truth, "motion")
+        m.clear_warnings()
+        m.home()
 
 
 @pytest.fixture

@@ -1,9 +1,9 @@
-"""kill -9 at 100 seeded moments of two example campaigns: every file opens, every resume
+"""kill -9 at 50 seeded moments (25 each) of two example campaigns: every file opens, every resume
 finishes with the log and the table bit-identical to an uninterrupted run (issue 18).
 
 The moments are spread uniformly over the whole run (start-up, acquisition, gridding, the
 error against truth, the EXR preview, compaction); ``bench/bench_reliability.py`` runs
-the longer variant.
+the longer variant (100 moments each).
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from gonio.crashtest import EXAMPLES, kill_and_resume, shrunk_example
 
 
 @pytest.mark.parametrize("example, output, sizes", EXAMPLES)
-def test_kill_at_50_moments_then_resume_is_bit_identical(tmp_path, example, output, sizes):
+def test_kill_at_25_moments_then_resume_is_bit_identical(tmp_path, example, output, sizes):
     campaign = shrunk_example(example, sizes, tmp_path / "campaign")
-    report = kill_and_resume(campaign, output, "measured", moments=50, seed=len(example), scratch=tmp_path / "runs")
+    report = kill_and_resume(campaign, output, "measured", moments=25, seed=len(example), scratch=tmp_path / "runs")
     bad = [o for o in report.outcomes if not o.identical]
     assert not bad, bad[:5]
     phases = report.phases()

@@ -199,7 +199,9 @@ def test_blinn_smith_is_flagged_and_its_excess_measured(masking, exponent):
 
 @pytest.mark.parametrize("model", list(_energy_params()))
 def test_energy_conserving_models_have_albedo_at_most_one(model):
-    rho = albedo(model, ENERGY_INCIDENCES, rtol=1e-5)
+    # rtol 1e-4 is ten times finer than the 1e-3 allowance below (1e-5 cost the thick-film
+    # cases 10-15 s each, their fringes resolved to no purpose)
+    rho = albedo(model, ENERGY_INCIDENCES, rtol=1e-4)
     assert np.all(np.isfinite(rho)) and np.all(rho >= 0)
     assert rho.max() <= 1.0 + 1e-3, f"albedo {rho.max():.6f} > 1 at incidence {ENERGY_INCIDENCES[np.argmax(rho.max(axis=1))]}"
 

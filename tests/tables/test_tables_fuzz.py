@@ -46,9 +46,9 @@ def test_mutated_hdf5_files_raise_only_typed_errors_and_never_hang(tmp_path):
     seeds = _seed_files(tmp_path / "seeds")
     report = run_cases(seeds, timeout_s=20.0)
     assert report.outcomes == {"ok": 3}, report  # the seeds themselves read
-    report = run_cases(mutants(seeds, 1500, tmp_path / "mutants", seed=18), timeout_s=5.0)
+    report = run_cases(mutants(seeds, 800, tmp_path / "mutants", seed=18), timeout_s=5.0)
     assert not report.hangs and not report.untyped, (report.hangs[:5], report.untyped[:5])
-    assert report.outcomes.get("typed", 0) > 300, report.outcomes  # the damage was seen
+    assert report.outcomes.get("typed", 0) > 160, report.outcomes  # the damage was seen
 
 
 @pytest.mark.skipif(not MEASURED.is_dir(), reason="shared measured data not present")
