@@ -275,33 +275,67 @@ def normalized_ndf(d: NDArray) -> NDArray[np.float64]:
     return d / float(a @ h[:, 2])
 
 
+def retro_nodes(shape: tuple[int, int]) -> NDArray[np.float64]:
+    """Directions ``(H·W, 3)`` of the nodes of an NDF grid, nodes on the horizon at :data:`GRAZING`."""
+    u = node_units(*shape)
+    theta = np.minimum(np.square(u[..., 0]) * 0.5 * math.pi, GRAZING)
+    return unit_to_direction(np.stack([np.sqrt(theta / (0.5 * math.pi)), u[..., 1]], -1)).reshape(-1, 3)
+
+
+def power_iteration(g: NDArray, shape: tuple[int, int], tolerance: float = 1e-7,
+                    iterations: int = 200) -> tuple[NDArray[np.float64], int, float]:
+    """The NDF D ∝ g σ[D] by power iteration (Dupuy et al. 2015, Sec. 3; Dupuy & Jakob 2018, Sec. 4).
+
+    Parameters
+    ----------
+    g : ndarray, shape (H·W,)
+        Retro-reflection times cos θ, f(w, w) cos θ (1/sr), at the :func:`retro_nodes`.
+    shape : (int, int)
+        The NDF grid (H, W).
+    tolerance : float
+        Stop when max |D_k+1 - D_k| <= tolerance · max D_k+1.
+    iterations : int
+        Most iterations.
+
+    Returns
+    -------
+    d : ndarray, shape ``shape``, 1/sr
+        Normalized so that ∫ D cos θh dω = 1.
+    used : int
+        Iterations done.
+    residual : float
+        The last max |D_k+1 - D_k| / max D_k+1 (<= tolerance when converged).
+    """
+    w = retro_nodes(shape)
+    d, sigma = normalized_ndf(g.reshape(shape)), np.empty(w.shape[0])
+    residual, used = math.inf, 0
+    for used in range(1, iterations + 1):
+        h, a = ndf_quadrature(d)
+        projected_area(h, a, w, sigma)
+        new = normalized_ndf((g * sigma).reshape(shape))
+        residual = float(np.max(np.abs(new - d)) / np.max(new))
+        d = new
+        if residual <= tolerance:
+            break
+    return d, used, residual
+
+
 def recover_ndf(brdf: BRDF, shape: tuple[int, int], tolerance: float = 1e-7, iterations: int = 200) -> NDArray[np.float64]:
     """The NDF of a BRDF from its retro-reflection, by power iteration (Dupuy & Jakob 2018, Sec. 4).
 
     For a microfacet BRDF seen in retro-reflection (wi = wo = w, so h = w and shadowing is
     masking), f(w, w) = F D(w) G1(w) / (4 cos²θ) with G1(w) = cos θ / σ(w) (Heitz 2014, Eq. 7),
     so D(w) ∝ f(w, w) cos θ σ(w): D is the eigenvector of a positive linear operator (σ is
-    linear in D), found by iterating D ← f cos θ σ[D] and normalizing ∫ D cos θh dω = 1.
-    Retro-reflection is taken at the nodes of the NDF grid (nodes on the horizon at
-    :data:`GRAZING`); the channels are averaged (D is shared by all of them).
+    linear in D), found by iterating D ← f cos θ σ[D] and normalizing ∫ D cos θh dω = 1
+    (:func:`power_iteration`).  Retro-reflection is taken at the nodes of the NDF grid (nodes
+    on the horizon at :data:`GRAZING`); the channels are averaged (D is shared by all of them).
 
     Returns
     -------
     ndarray, shape ``shape``, 1/sr
     """
-    u = node_units(*shape)
-    theta = np.minimum(np.square(u[..., 0]) * 0.5 * math.pi, GRAZING)
-    w = unit_to_direction(np.stack([np.sqrt(theta / (0.5 * math.pi)), u[..., 1]], -1)).reshape(-1, 3)
+    w = retro_nodes(shape)
     g = brdf.eval(w, w).mean(axis=-1) * w[:, 2]
     if not np.all(np.isfinite(g)) or not np.any(g > 0.0):
         raise TableError(f"retro-reflection of {brdf!r} is not finite and positive: cannot recover an NDF")
-    d, sigma = normalized_ndf(g.reshape(shape)), np.empty(w.shape[0])
-    for _ in range(iterations):
-        h, a = ndf_quadrature(d)
-        projected_area(h, a, w, sigma)
-        new = normalized_ndf((g * sigma).reshape(shape))
-        done = np.max(np.abs(new - d)) <= tolerance * np.max(new)
-        d = new
-        if done:
-            break
-    return d
+    return power_iteration(g, shape, tolerance, iterations)[0]

@@ -257,6 +257,9 @@ class CampaignStore:
     def write_table(self, table, name: str | None = None, filter: str = "gzip4") -> str:
         """Write a gridded :class:`tables.Table` under ``/tables/<name>``; returns the HDF5 path.
 
+        A :class:`tables.warped.WarpedTable` goes to ``/warped/<name>`` and a recovered NDF
+        (:class:`tables.retro.RetroNDF`) to ``/ndf/<name>`` (:mod:`tables.h5warped`), the same way.
+
         The file is closed, copied, the table written into the copy, and the copy renamed
         over the original: a kill at any moment leaves the file as it was or with the whole
         table.  The stored provenance adds the campaign spec and seed to the table's own.
@@ -269,7 +272,7 @@ class CampaignStore:
         try:
             shutil.copyfile(self.path, tmp)
             with h5py.File(tmp, "a", libver="latest") as f:
-                group = write_table_group(f, table, name or table.name, filter, extra)
+                group = _write_group(f, table, name, filter, extra)
             replace(tmp, self.path)
         finally:
             if os.path.exists(tmp):
@@ -292,6 +295,19 @@ class CampaignStore:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _write_group(f: h5py.File, table: Any, name: str | None, filter: str, extra: Mapping[str, Any]) -> str:
+    """``write_table_group``, or the :mod:`tables.h5warped` writer of a warped table or an NDF."""
+    from tables.h5warped import write_ndf_group, write_warped_group
+    from tables.retro import RetroNDF
+    from tables.warped import WarpedTable
+
+    if isinstance(table, WarpedTable):
+        return write_warped_group(f, table, name or "measured", extra)
+    if isinstance(table, RetroNDF):
+        return write_ndf_group(f, table, name or "ndf", extra)
+    return write_table_group(f, table, name or table.name, filter, extra)
 
 
 def _check_campaign(path: str, f: h5py.File) -> int:

@@ -225,6 +225,9 @@ class WarpedTable(BRDF):
         The format's luminance of the values (default computed by :func:`luminance`).
     valid : array_like of bool, shape (P, T, sh, sw), optional
         Nodes that were measured (default all).
+    filled : array_like of bool, shape (P, T, sh, sw), optional
+        Nodes not measured (a blind pose) whose values were filled from their neighbours
+        (default none); a node neither valid nor filled lies below the horizon and stores 0.
     wavelengths_nm : sequence of float, optional
         Wavelength of each channel (spectral tables).
     description : str
@@ -240,8 +243,8 @@ class WarpedTable(BRDF):
 
     def __init__(self, grid: WarpGrid, values: ArrayLike, *, jacobian: bool = True,
                  luminance: ArrayLike | None = None, valid: ArrayLike | None = None,
-                 wavelengths_nm: Sequence[float] | None = None, description: str = "",
-                 provenance: Mapping[str, Any] | None = None) -> None:
+                 filled: ArrayLike | None = None, wavelengths_nm: Sequence[float] | None = None,
+                 description: str = "", provenance: Mapping[str, Any] | None = None) -> None:
         if not isinstance(grid, WarpGrid):
             raise GridError(f"grid must be a WarpGrid; got {type(grid).__name__}")
         v = np.asarray(values, dtype=np.float64)
@@ -260,6 +263,10 @@ class WarpedTable(BRDF):
         node_shape = lead + grid.resolution
         self.luminance = self._node_array("luminance", luminance, node_shape, np.float64)
         self.valid = self._node_array("valid", valid, node_shape, bool)
+        self.filled = self._node_array("filled", np.zeros(node_shape, bool) if filled is None else filled,
+                                       node_shape, bool)
+        if np.any(self.valid & self.filled):
+            raise GridError(f"{int(np.sum(self.valid & self.filled))} nodes are marked both measured and filled")
         self.description, self.provenance = str(description), dict(provenance or {})
 
     def _node_array(self, name: str, arr: ArrayLike | None, shape: tuple[int, ...], dtype: type) -> NDArray:

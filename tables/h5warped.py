@@ -1,0 +1,190 @@
+"""Warped tables and recovered NDFs in HDF5: ``/warped/<name>`` and ``/ndf/<name>``.
+
+A :class:`tables.warped.WarpedTable` is not a grid over a :mod:`tables.param`
+parameterization, so it lives beside ``/tables`` (which holds only gridded tables) in its
+own group ``/warped/<name>`` (layout in ``docs/file-format.md``):
+
+* datasets ``theta_i`` (T,), ``phi_i`` (P,) in rad; ``ndf`` (H, W) in 1/sr; ``sigma``
+  (H', W'); ``vndf`` (P, T, Hv, Wv); ``values`` (P, T, C, n, n) as the table stores them;
+  ``luminance`` (P, T, n, n); ``valid`` and ``filled`` (P, T, n, n) uint8 (1 = measured,
+  1 = filled from neighbours; neither: below the horizon);
+* attributes ``kind = "warped"``, ``jacobian``, ``channels``, ``wavelengths_nm``,
+  ``description``, ``provenance_json``, ``software_version``.
+
+Every array is float64 as the table holds it, so a reloaded table evaluates bit for bit as
+the one written (its warp is rebuilt from the same arrays).  A recovered NDF
+(:class:`tables.retro.RetroNDF`) lives in ``/ndf/<name>``: ``ndf``, ``sigma``, ``g`` (the
+retro-reflection data), ``measured`` and ``filled`` (uint8), with ``offset``, ``iterations``,
+``residual``, ``converged`` and ``provenance_json`` as attributes.
+
+Readers validate shapes and kinds and raise :class:`tables.errors.StoreError` naming the
+file, the object and the problem (files may come from anywhere; nothing is unpickled).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+from tables.errors import GridError, StoreError, TableError
+from tables.h5safe import guarded, json_attr, open_read
+from tables.h5tables import MAX_CHANNELS, software_version
+from tables.retro import RetroNDF
+from tables.warped import WarpedTable, WarpGrid
+
+WARPED, NDF = "warped", "ndf"
+#: Largest array a reader accepts from a file (elements), bounding what a file can make it allocate.
+MAX_ELEMENTS = 1 << 28
+
+
+def _group(f: h5py.File, root: str, name: str) -> h5py.Group:
+    if not name or "/" in name:
+        raise StoreError(f.filename, f"/{root}", f"name must be non-empty without '/': {name!r}")
+    r = f.require_group(root)
+    if name in r:
+        del r[name]
+    return r.create_group(name)
+
+
+def _put(g: h5py.Group, key: str, a: np.ndarray, dtype: str = "<f8") -> None:
+    arr = np.ascontiguousarray(a, dtype=dtype)
+    opts = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True) if arr.size > 1 else {}
+    g.create_dataset(key, data=arr, **opts)
+
+
+def write_warped_group(f: h5py.File, table: WarpedTable, name: str,
+                       provenance: Mapping[str, Any] | None = None) -> str:
+    """Write ``table`` to ``/warped/<name>`` of an open file; returns the group path."""
+    if not isinstance(table, WarpedTable):
+        raise StoreError(f.filename, f"/{WARPED}/{name}", f"expected a WarpedTable; got {type(table).__name__}")
+    g, grid = _group(f, WARPED, name), table.grid
+    for key, a in (("theta_i", grid.theta_i), ("phi_i", grid.phi_i), ("ndf", grid.ndf), ("sigma", grid.sigma),
+                   ("vndf", grid.vndf), ("values", table.values), ("luminance", table.luminance)):
+        _put(g, key, a)
+    _put(g, "valid", table.valid, "u1")
+    _put(g, "filled", table.filled, "u1")
+    g.attrs.update({
+        "kind": WARPED, "jacobian": int(table.jacobian), "channels": table.channels,
+        "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "description": table.description,
+        "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
+        "software_version": software_version(),
+    })
+    return g.name
+
+
+def _array(path: str, g: h5py.Group, key: str, ndim: int, kind: str = "f") -> np.ndarray:
+    where = f"{g.name}/{key}"
+    ds = g.get(key)
+    if not isinstance(ds, h5py.Dataset):
+        raise StoreError(path, where, "missing")
+    if ds.ndim != ndim or ds.dtype.kind not in kind or ds.size > MAX_ELEMENTS:
+        raise StoreError(path, where, f"expected a {ndim}-D array of kind {kind!r} (<= {MAX_ELEMENTS} elements); "
+                         f"got {ds.dtype} {ds.shape}")
+    return ds[...]
+
+
+def _int_attr(path: str, g: h5py.Group, key: str) -> int:
+    val = g.attrs.get(key)
+    if isinstance(val, (bool, np.bool_)) or not isinstance(val, (int, np.integer)):
+        raise StoreError(path, f"{g.name}@{key}", f"must be an integer; got {type(val).__name__}")
+    return int(val)
+
+
+def _str_attr(g: h5py.Group, key: str) -> str:
+    val = g.attrs.get(key, "")
+    return val.decode("utf-8", "replace") if isinstance(val, bytes) else str(val)
+
+
+def read_warped_group(f: h5py.File, name: str) -> WarpedTable:
+    """Read and validate ``/warped/<name>`` of an open file (StoreError on any problem)."""
+    path, where = f.filename, f"/{WARPED}/{name}"
+    with guarded(path, where):
+        if where not in f:
+            raise StoreError(path, where, f"no such warped table; have {sorted(f.get(WARPED, {}))}")
+        g = f[where]
+        channels = _int_attr(path, g, "channels")
+        if not 1 <= channels <= MAX_CHANNELS:
+            raise StoreError(path, f"{where}@channels", f"must be in [1, {MAX_CHANNELS}]; got {channels}")
+        values = _array(path, g, "values", 5)
+        vndf = _array(path, g, "vndf", 4)
+        valid, filled = _array(path, g, "valid", 4, "ub"), _array(path, g, "filled", 4, "ub")
+        wl = np.asarray(g.attrs.get("wavelengths_nm", []), dtype=float)
+        try:
+            grid = WarpGrid(_array(path, g, "theta_i", 1), _array(path, g, "phi_i", 1), _array(path, g, "ndf", 2),
+                            _array(path, g, "sigma", 2), vndf, values.shape[3:])
+            return WarpedTable(grid, values, jacobian=bool(_int_attr(path, g, "jacobian")),
+                               luminance=_array(path, g, "luminance", 4), valid=valid.astype(bool),
+                               filled=filled.astype(bool), wavelengths_nm=tuple(wl) if wl.size else None,
+                               description=_str_attr(g, "description"),
+                               provenance=json_attr(path, g, "provenance_json"))
+        except (GridError, TableError) as exc:
+            raise StoreError(path, where, str(exc)) from None
+
+
+def write_ndf_group(f: h5py.File, result: RetroNDF, name: str, provenance: Mapping[str, Any] | None = None) -> str:
+    """Write a recovered NDF to ``/ndf/<name>`` of an open file; returns the group path."""
+    g = _group(f, NDF, name)
+    for key, a in (("ndf", result.ndf), ("sigma", result.sigma), ("g", result.g)):
+        _put(g, key, a)
+    _put(g, "measured", result.measured, "u1")
+    _put(g, "filled", result.filled, "u1")
+    g.attrs.update({"kind": NDF, "offset": float(result.offset), "iterations": int(result.iterations),
+                    "residual": float(result.residual), "converged": int(result.converged),
+                    "provenance_json": json.dumps(dict(provenance or {}), sort_keys=True, default=str),
+                    "software_version": software_version()})
+    return g.name
+
+
+def read_ndf_group(f: h5py.File, name: str) -> RetroNDF:
+    """Read ``/ndf/<name>`` of an open file as a :class:`RetroNDF` (StoreError on any problem)."""
+    path, where = f.filename, f"/{NDF}/{name}"
+    with guarded(path, where):
+        if where not in f:
+            raise StoreError(path, where, f"no such NDF; have {sorted(f.get(NDF, {}))}")
+        g = f[where]
+        ndf = _array(path, g, "ndf", 2)
+        arrays = {k: _array(path, g, k, 2, "ub" if k in ("measured", "filled") else "f")
+                  for k in ("sigma", "g", "measured", "filled")}
+        if any(arrays[k].shape != ndf.shape for k in ("g", "measured", "filled")):
+            raise StoreError(path, where, f"g, measured and filled must have the NDF's shape {ndf.shape}")
+        return RetroNDF(ndf, arrays["sigma"], arrays["g"], arrays["measured"].astype(bool),
+                        arrays["filled"].astype(bool), float(g.attrs.get("offset", np.nan)),
+                        _int_attr(path, g, "iterations"), float(g.attrs.get("residual", np.nan)),
+                        bool(_int_attr(path, g, "converged")))
+
+
+def names(path: str | os.PathLike, root: str = WARPED) -> list[str]:
+    """Names under ``/warped`` (or ``/ndf``) of a file."""
+    p = os.fspath(path)
+    with open_read(p) as f, guarded(p, f"/{root}"):
+        return sorted(f.get(root, {}))
+
+
+def load_warped(path: str | os.PathLike, name: str | None = None) -> WarpedTable:
+    """The warped table ``name`` (default: the only or first one) of a campaign or table file."""
+    p = os.fspath(path)
+    with open_read(p) as f:
+        with guarded(p, f"/{WARPED}"):
+            have = sorted(f.get(WARPED, {}))
+        if not have:
+            raise StoreError(p, f"/{WARPED}", "the file holds no warped table (a warped campaign writes one)")
+        return read_warped_group(f, name if name is not None else have[0])
+
+
+def load_ndf(path: str | os.PathLike, name: str | None = None) -> RetroNDF:
+    """The recovered NDF ``name`` (default: the first one) of a campaign file."""
+    p = os.fspath(path)
+    with open_read(p) as f:
+        with guarded(p, f"/{NDF}"):
+            have = sorted(f.get(NDF, {}))
+        if not have:
+            raise StoreError(p, f"/{NDF}", "the file holds no recovered NDF")
+        return read_ndf_group(f, name if name is not None else have[0])
+
+
+__all__ = ["write_warped_group", "read_warped_group", "write_ndf_group", "read_ndf_group", "load_warped", "load_ndf",
+           "names"]
