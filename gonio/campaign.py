@@ -86,8 +86,8 @@ def sequential_channels(campaign: Campaign) -> int | None:
 
 
 def count_measures(campaign: Campaign) -> int | None:
-    """Measurements of a dry run of the plan (None for adaptive plans, which depend on readings)."""
-    if campaign.spec["plan"]["kind"] == "adaptive":
+    """Measurements of a dry run of the plan (None for plans whose poses depend on readings)."""
+    if campaign.spec["plan"]["kind"] in ("adaptive", "warped"):
         return None
     return sum(isinstance(m, msgs.Measure) for m in build_plan(campaign.spec["plan"]))
 
@@ -108,6 +108,7 @@ class Session:
         self.live = 0
         self.flush_every = campaign.spec["output"].get("flush_every", 1)
         self.pending: tuple[list[Measurement], list[float]] = ([], [])
+        self.result: Any = None  #: the plan's return value, once it has run to the end
         cal = campaign.spec.get("calibration", {})
         self.cal_repeats = cal.get("repeats", 2)
         self.cal_reference = cal.get("reference", "spectralon")
@@ -155,7 +156,8 @@ class Session:
         while True:
             try:
                 msg = plan.send(reply)
-            except StopIteration:
+            except StopIteration as stop:
+                self.result = stop.value
                 return
             reply = self.handle(msg)
 
@@ -341,7 +343,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         summary.blind, summary.recoveries = session.blind, dict(gonio.recoveries)
         fill_counts(summary, rows, log, det.get("integration_time_s", 0.05))
         if not summary.paused:
-            finish(summary, campaign, log, rows, ref, link.wavelengths_nm)
+            finish(summary, campaign, log, rows, ref, link.wavelengths_nm, session.result)
     if not summary.paused and campaign.output.exists():
         compact_file(campaign.output)
     summary.wall_time_s = time.monotonic() - wall0

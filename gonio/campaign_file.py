@@ -13,7 +13,7 @@ settings, the calibration and the output file::
     [sample]                     # any sample spec (shared/DESIGN.md); required for the mock,
     model = "microfacet"         # optional with real ports (then the ground truth of the error)
     [plan]
-    kind = "half_diff"           # | "grid" | "in_plane" | "adaptive" | "scene" (keys: PLAN_KINDS)
+    kind = "half_diff"           # | "grid" | "in_plane" | "adaptive" | "scene" | "retro_ndf" | "warped"
     [detector]
     integration_time_s = 0.05
     gain_range = "auto"
@@ -38,6 +38,7 @@ from typing import Any, Mapping
 
 from gonio.errors import CampaignFileError, SceneError
 from gonio.schema import Field, Table, check
+from gonio.warped_campaign import RETRO_KEYS, WARPED_KEYS
 
 DEG = math.pi / 180.0
 ROOT = "campaign"
@@ -81,6 +82,8 @@ PLAN_KINDS: dict[str, dict[str, Any]] = {
         "max_rounds": Field(int, default=6, lo=0, hi=20),
     },
     "scene": {"scene": Table(open=True, doc="the scene (gonio.scene): camera, lights, objects, tolerance_deg")},
+    "retro_ndf": RETRO_KEYS,
+    "warped": WARPED_KEYS,
 }
 SCHEMA = {
     "name": Field(str, default="", doc="a title for the summary"),
@@ -254,6 +257,10 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
     sample = _sample(spec, base, problems)
     if spec.get("plan", {}).get("kind") == "half_diff":
         problems += _reciprocity_problems(spec["plan"], sample, f"{ROOT}.plan.reciprocal")
+    if spec.get("plan", {}).get("kind") in ("retro_ndf", "warped") and not problems:
+        from gonio.warped_campaign import plan_problems
+
+        problems += plan_problems(spec, sample, f"{ROOT}.plan")
     det = spec.get("detector", {})
     if det.get("read") == "sequential" and not det.get("channels") and sample is None:
         problems.append(f"{ROOT}.detector.channels: needed for sequential reading without a [sample]")

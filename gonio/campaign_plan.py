@@ -69,6 +69,10 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
         return plans.in_plane_plan(np.radians(plan["theta_i_deg"]), np.radians(plan["theta_o_deg"]), **opts)
     if kind == "scene":
         return plans.scene_plan(plan["scene"], **opts)
+    if kind in ("retro_ndf", "warped"):
+        from gonio.warped_campaign import build
+
+        return build(plan, **opts)
     raise ValueError(f"unknown plan kind {kind!r}")  # the schema rules this out
 
 

@@ -40,6 +40,12 @@ class Summary:
     reading_error: float | None = None
     recoveries: dict[str, int] = field(default_factory=dict)
     paused: bool = False
+    filled_cells: int = 0
+    group: str = "tables"  #: where the table is: /tables (grids), /warped or /ndf
+    error_at: str = "at its valid nodes"  #: where the table's error was taken
+    notes: list[str] = field(default_factory=list)  #: plan-specific lines (e.g. the NDF's error)
+    ndf_error: float | None = None  #: a recovered NDF's error against the sample's own D
+    offset_bias: float | None = None  #: what the retro pass's offset changes in the sample's NDF
 
     def format(self) -> str:
         """The summary as printed by ``gonio run``."""
@@ -58,10 +64,13 @@ class Summary:
         if self.paused:
             lines.append("PAUSED          resume with: gonio run CAMPAIGN.toml --resume")
         else:
-            lines.append(f"table           /tables/{self.table}: {self.valid_cells} of {self.cells} cells valid")
+            filled = f", {self.filled_cells} filled from neighbours" if self.filled_cells else ""
+            lines.append(f"table           /{self.group}/{self.table}: {self.valid_cells} of {self.cells} cells "
+                         f"valid{filled}")
             if self.error is not None:
-                lines.append(f"error vs truth  table {100 * self.error:.3f} % at its valid nodes, readings "
+                lines.append(f"error vs truth  table {100 * self.error:.3f} % {self.error_at}, readings "
                              f"{100 * self.reading_error:.3f} % at their poses (cosine-weighted relative RMSE)")
+            lines += self.notes
         return "\n".join(lines)
 
 
@@ -77,12 +86,21 @@ def fill_counts(summary: Summary, rows: Any, log: CampaignLog, integration: floa
         summary.recoveries["retried readings"] = retried
 
 
-def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any, wavelengths: Any) -> None:
+def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any, wavelengths: Any,
+           result: Any = None) -> None:
     """Grid the readings into the campaign's table, write it (and the EXR preview), and
-    record cells and the error against the simulated sample in ``summary``."""
+    record cells and the error against the simulated sample in ``summary``.
+
+    ``retro_ndf`` and ``warped`` plans build their result from the plan's return value
+    (:mod:`gonio.warped_finish`) instead of gridding."""
     if log.store is None or not len(rows):
         raise CampaignError("the campaign took no readings; nothing to grid")
     spec = campaign.spec
+    if spec["plan"]["kind"] in ("retro_ndf", "warped"):
+        from gonio.warped_finish import finish_warped
+
+        finish_warped(summary, campaign, log, rows, ref, wavelengths, result)
+        return
     table = grid_readings(rows, spec["plan"], spec["output"], ref, wavelengths)
     table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})
     log.store.write_table(table, spec["output"]["table"])

@@ -57,3 +57,17 @@ class UnreachablePoseError(InstrumentError):
 
 class CampaignError(GonioError):
     """A campaign cannot run or resume (existing output, changed campaign file, ...)."""
+
+
+class NDFRecoveryError(PlanError):
+    """The microfacet NDF cannot be recovered from the retro-reflection readings (no usable
+    reading, or the power iteration did not converge within its iterations)."""
+
+
+class NoLobeError(PlanError):
+    """A warped plan was asked of a sample without a usable specular lobe (a flat NDF, e.g.
+    a diffuse sample): the warp would only crowd readings where nothing varies."""
+
+
+class BudgetError(PlanError):
+    """The instrument-time budget is smaller than the plan's coarsest pass needs."""
