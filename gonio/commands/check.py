@@ -16,8 +16,12 @@ plus random pairs over the whole sphere.  Per case, one row:
 * ``max albedo``: the largest directional albedo over incidences 0, 60°, 89.9° (must be
   <= 1 + 1e-3 when the case claims energy conservation; ``sim.properties.albedo`` for the
   analytic models, the fixed quadrature of ``tables.table.directional_albedo`` for codecs).
-  No codec claims it (a table holds what it was given), so for codecs the column shows how
-  far a lossy codec moves the albedo of its source (the lossless row of the same source);
+  No codec claims it (a table holds what it was given);
+* ``albedo x`` (codecs): the codec's directional albedo over its source's (the table it
+  encoded) at the incidence where they differ most, albedos below ``ALBEDO_FLOOR`` = 0.05
+  counted as 0.05 (a dark or grazing incidence has no energy to lose).  Must lie within a
+  factor ``ALBEDO_FACTOR`` = 4 either way: a lossy codec may blur a lobe, but one that
+  multiplies or divides the light a surface reflects by more is broken for its user;
 * ``f32 path``: max relative difference between eval on float32 inputs and eval on those
   same inputs promoted to float64 (must be 0: float32 input is promoted, never computed in
   single precision);
@@ -48,6 +52,10 @@ RECIPROCITY_TOL = 1e-12
 #: the rounding of the swapped pair's coordinates (~1e-16 rad) times the table's log-gradient.
 RECIPROCITY_TOL_TABLE = 1e-8
 ALBEDO_TOL = 1e-3
+#: A codec's albedo must lie within this factor of its source's, at every incidence.
+ALBEDO_FACTOR = 4.0
+#: Albedos below this count as this in the ratio (no energy to lose at that incidence).
+ALBEDO_FLOOR = 0.05
 
 
 @dataclass
@@ -62,6 +70,7 @@ class Row:
     f32_path: float
     f32_sensitivity: float
     failures: list[str] = field(default_factory=list)
+    albedo_change: float = math.nan  #: codec albedo / source albedo (``albedo x``); NaN for models
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -124,8 +133,8 @@ def model_cases() -> list[tuple[str, object]]:
     return cases
 
 
-def codec_cases() -> list[tuple[str, object]]:
-    """(name, encoded table) for every codec on three tabulated models (coarse grids)."""
+def codec_cases() -> list[tuple[str, object, object]]:
+    """(name, encoded table, source table) for every codec on three tabulated models (coarse grids)."""
     from sim.brdf import Distribution, Lambertian, Microfacet, Mix
     from sim.fresnel import Fresnel
     from tables import Table, halfdiff3
@@ -150,7 +159,7 @@ def codec_cases() -> list[tuple[str, object]]:
         table = Table(param, brdf.eval(wi, wo).reshape(param.shape + (3,)))
         for codec, kw in configs:
             tag = kw.get("mode", kw.get("model", "c_floor" if "c_floor" in kw else ""))
-            cases.append((f"{codec}{'-' + tag if tag else ''} [{src_name}]", encode(table, codec, **kw)))
+            cases.append((f"{codec}{'-' + tag if tag else ''} [{src_name}]", encode(table, codec, **kw), table))
     return cases
 
 
@@ -160,20 +169,30 @@ def _rel(a: np.ndarray, b: np.ndarray, floor: float = 0.0) -> float:
     return float(np.max(np.abs(a - b)[keep] / scale[keep])) if np.any(keep) else 0.0
 
 
-def _albedo(brdf, codec: bool) -> float:
+def _albedos(brdf, codec: bool) -> np.ndarray:
+    """Directional albedo at each of ``ALBEDO_THETAS_DEG``, ``(n, C)``."""
     t = np.radians(ALBEDO_THETAS_DEG)
     wi = np.stack([np.sin(t) * math.cos(0.5), np.sin(t) * math.sin(0.5), np.cos(t)], axis=-1)
     if codec:
         from tables.table import directional_albedo
 
-        return float(np.max(directional_albedo(brdf, wi)))
+        return directional_albedo(brdf, wi)
     from sim.properties import albedo
 
-    return float(np.max(albedo(brdf, wi, rtol=1e-4)))
+    return albedo(brdf, wi, rtol=1e-4)
 
 
-def check_case(name: str, brdf, wi: np.ndarray, wo: np.ndarray, codec: bool = False) -> Row:
-    """Evaluate one case on the direction set and judge it (see the module docstring)."""
+def albedo_change(albedo: np.ndarray, source: np.ndarray) -> float:
+    """The ratio ``albedo / source`` (each at least ``ALBEDO_FLOOR``) farthest from 1 (either way)."""
+    ratio = np.maximum(albedo, ALBEDO_FLOOR) / np.maximum(source, ALBEDO_FLOOR)
+    return float(ratio.reshape(-1)[np.argmax(np.abs(np.log(ratio)).reshape(-1))])
+
+
+def check_case(name: str, brdf, wi: np.ndarray, wo: np.ndarray, codec: bool = False, source=None) -> Row:
+    """Evaluate one case on the direction set and judge it (see the module docstring).
+
+    ``source`` (codecs): the table the codec encoded, whose albedo the codec's must stay within
+    ``ALBEDO_FACTOR`` of."""
     f = brdf.eval(wi, wo)
     bad = int(np.count_nonzero(~np.isfinite(f)))
     finite = f[np.isfinite(f)]
@@ -183,11 +202,18 @@ def check_case(name: str, brdf, wi: np.ndarray, wo: np.ndarray, codec: bool = Fa
     f32 = brdf.eval(w32i, w32o)
     path = _rel(f32, brdf.eval(w32i.astype(np.float64), w32o.astype(np.float64)))
     sens = _rel(f32, f, 1e-6 * float(np.max(np.abs(finite), initial=0.0)))
+    albedo = np.full(1, math.nan)
     try:
-        max_albedo, albedo_problem = _albedo(brdf, codec), ""
+        albedo, albedo_problem = _albedos(brdf, codec), ""
     except (ValueError, ArithmeticError) as exc:  # a model returning NaN can break the quadrature
-        max_albedo, albedo_problem = math.nan, f"albedo quadrature failed ({type(exc).__name__})"
+        albedo_problem = f"albedo quadrature failed ({type(exc).__name__})"
+    max_albedo = float(np.max(albedo))
     row = Row(name, bad, float(np.min(finite, initial=0.0)), recip, max_albedo, path, sens)
+    if source is not None and not albedo_problem:
+        row.albedo_change = albedo_change(albedo, _albedos(source, True))
+        if not 1.0 / ALBEDO_FACTOR <= row.albedo_change <= ALBEDO_FACTOR:
+            row.failures.append(f"albedo x{row.albedo_change:.3g} of its source's (bound: a factor "
+                                f"{ALBEDO_FACTOR:g} either way)")
     if albedo_problem or not math.isfinite(max_albedo):
         row.failures.append(albedo_problem or "albedo not finite")
     if bad:
@@ -204,13 +230,14 @@ def check_case(name: str, brdf, wi: np.ndarray, wo: np.ndarray, codec: bool = Fa
     return row
 
 
-HEADER = (f"{'case':40s} {'nan/inf':>7s} {'min f':>9s} {'recip':>9s} {'max albedo':>10s} "
+HEADER = (f"{'case':40s} {'nan/inf':>7s} {'min f':>9s} {'recip':>9s} {'max albedo':>10s} {'albedo x':>8s} "
           f"{'f32 path':>8s} {'f32 vs f64':>10s}  status")
 
 
 def format_row(r: Row) -> str:
     status = "ok" if not r.failures else "FAIL: " + "; ".join(r.failures)
-    return (f"{r.name:40s} {r.nan_inf:7d} {r.min_value:9.2g} {r.reciprocity:9.2g} {r.max_albedo:10.6f} "
+    change = "" if math.isnan(r.albedo_change) else f"{r.albedo_change:.3f}"
+    return (f"{r.name:40s} {r.nan_inf:7d} {r.min_value:9.2g} {r.reciprocity:9.2g} {r.max_albedo:10.6f} {change:>8s} "
             f"{r.f32_path:8.2g} {r.f32_sensitivity:10.2g}  {status}")
 
 
@@ -218,10 +245,10 @@ def run_model_check(verbose: bool = True, codecs: bool = True) -> int:
     """Run every case, print the report; return 0 when no case fails, else 1."""
     start = time.perf_counter()
     wi, wo = direction_pairs()
-    cases = [(n, b, False) for n, b in model_cases()]
+    cases = [(n, b, None) for n, b in model_cases()]
     if codecs:
-        cases += [(n, b, True) for n, b in codec_cases()]
-    rows = [check_case(name, brdf, wi, wo, codec) for name, brdf, codec in cases]
+        cases += codec_cases()
+    rows = [check_case(name, brdf, wi, wo, source is not None, source) for name, brdf, source in cases]
     failed = [r for r in rows if r.failures]
     print(f"gonio check: {len(rows)} cases x {wi.shape[0]} direction pairs "
           f"(θ in {list(THETAS_DEG)} deg x φ in {list(PHIS_DEG)} deg, all pairs + mirrored + opposite + random)")

@@ -29,6 +29,7 @@ Importance Sampling Using a Factored Representation", SIGGRAPH 2004.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import h5py
 import numpy as np
@@ -41,6 +42,7 @@ from tables.codecs.base import (
 from tables.codecs.errors import CodecError
 from tables.codecs.threads import single_threaded
 from tables.interpolate import interpolate_flat, pack_axes
+from tables.precision import DEFAULT_DTYPE, kept_dtype
 from tables.table import Table
 
 FLOAT32_EPS = 2.0 ** -24
@@ -52,6 +54,7 @@ class LowRankTable(EncodedTable):
     """Rank-r factors of the log table: ``row_factors`` (rows..., r), ``col_factors`` (cols..., r, C)."""
 
     codec = "lowrank"
+    _node_cos: NDArray[np.float64] | None = None  #: c at the nodes, filled (built on first use)
 
     def _write(self, group: h5py.Group) -> None:
         write_array(group, "row_factors", self._g)
@@ -85,10 +88,11 @@ class LowRankTable(EncodedTable):
         """ℓ̂ at grid coordinates ``(M, D) -> (M, C)``, factor by factor."""
         rows_grid, cols_grid = self._factor_grids()
         r, c = self.rank, self.channels
-        g = interpolate_flat(rows_grid, np.ascontiguousarray(self._g.reshape(-1, r), dtype=np.float64), None,
+        # the factors are read in their stored precision (float32): the kernels take it as it is
+        g = interpolate_flat(rows_grid, _as_kernel_values(self._g.reshape(-1, r)), None,
                              np.ascontiguousarray(coords[:, : self.split]), self.method if self.method != "cubic"
                              else "linear")
-        h = interpolate_flat(cols_grid, np.ascontiguousarray(self._h.reshape(-1, r * c), dtype=np.float64), None,
+        h = interpolate_flat(cols_grid, _as_kernel_values(self._h.reshape(-1, r * c)), None,
                              np.ascontiguousarray(coords[:, self.split:]), self.method if self.method != "cubic"
                              else "linear")
         return np.einsum("mk,mkc->mc", g, h.reshape(-1, r, c))
@@ -112,9 +116,26 @@ class LowRankTable(EncodedTable):
             w = np.where(cos > 0.0, w / np.where(cos > 0.0, cos, 1.0), 0.0)
         return w
 
+    def node_cosines(self, coords: NDArray) -> NDArray[np.float64]:
+        """c at grid coordinates ``(M, D) -> (M, 1)``, interpolated from the nodes as ℓ̂ is.
+
+        ℓ̂ interpolates ln(f c + ε) between nodes, so it carries the nodes' c; dividing it by
+        the query's own c (which tends to 0 at grazing angles while the nodes' stays at the
+        outermost cell centre) would multiply f by c_node / c_query: 20x at θi = 89.9° on a
+        24-node θd axis, a tenfold albedo.  Below-horizon and masked nodes take the c of
+        their nearest kept node, as their ℓ does (:func:`fill_invalid`).
+        """
+        if self._node_cos is None:
+            wi, wo = node_directions(self.param)
+            cos = _floored(_cosines(wi, wo), self.c_floor).reshape(self.param.shape + (1,))
+            self._node_cos = np.ascontiguousarray(
+                fill_invalid(cos, self._mask & above_horizon(self.param)).reshape(-1, 1), dtype=np.float64)
+        return interpolate_flat(pack_axes(self.param.axes), self._node_cos, None, np.ascontiguousarray(coords),
+                                "linear")
+
     def lookup_rows(self, coords: NDArray) -> NDArray[np.float64]:
-        wi, wo = self.param.directions(coords)
-        return self._inverse(self.log_values(coords), _cosines(wi, wo))
+        cos = self.node_cosines(coords) if self.mapping == "cos-log" else np.ones((coords.shape[0], 1))
+        return self._inverse(self.log_values(coords), cos)
 
     def log_table(self) -> NDArray[np.float64]:
         """ℓ̂ at every node, ``param.shape + (C,)``."""
@@ -123,12 +144,17 @@ class LowRankTable(EncodedTable):
         h = self._h.reshape(-1, r, self.channels).astype(np.float64)
         return np.einsum("ak,bkc->abc", g, h).reshape(self.param.shape + (self.channels,))
 
-    def decode(self) -> Table:
+    def decode(self, dtype: Any = DEFAULT_DTYPE) -> Table:
         wi, wo = node_directions(self.param)
         cos = _cosines(wi, wo).reshape(self.param.shape + (1,))
         values = self._inverse(self.log_table(), cos)
         values[~(self._mask & above_horizon(self.param))] = 0.0
-        return table_like(self.param, values, self._mask.copy(), self.method, f"lowrank-{self.rank}")
+        return table_like(self.param, values, self._mask.copy(), self.method, f"lowrank-{self.rank}", dtype)
+
+
+def _as_kernel_values(a: NDArray) -> NDArray[np.floating]:
+    """``a`` as C-contiguous float32 or float64 (its own precision when it is one of them)."""
+    return np.ascontiguousarray(a, dtype=kept_dtype(a.dtype))
 
 
 def _cosines(wi: NDArray, wo: NDArray) -> NDArray[np.float64]:

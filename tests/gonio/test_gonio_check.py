@@ -74,3 +74,20 @@ def test_the_catalog_covers_the_stiff_parameters():
     assert any("1e+07" in n for n in names) and any("k=1e4" in n for n in names)
     assert any("eta=1/1.5" in n for n in names) and any("eta=1" == n.split()[-1] for n in names)
     assert any("aniso" in n for n in names)
+
+
+def test_a_codec_that_multiplies_its_source_albedo_fails(monkeypatch, capsys):
+    """Issue 17: the check passed a low-rank codec at 12.2 against a source of 0.97."""
+    source = Lambertian(0.08)
+    ok = check.check_case("fine codec", Lambertian(0.1), *check.direction_pairs(), codec=True, source=source)
+    hot = check.check_case("hot codec", Lambertian(0.8), *check.direction_pairs(), codec=True, source=source)
+    assert ok.failures == [] and math.isclose(ok.albedo_change, 0.1 / 0.08, rel_tol=1e-3)
+    assert math.isclose(hot.albedo_change, 10.0, rel_tol=1e-3)
+    assert any("albedo x10 of its source's" in f for f in hot.failures)
+    dark = check.check_case("dark codec", Lambertian(0.001), *check.direction_pairs(), codec=True, source=source)
+    assert dark.failures == []  # below ALBEDO_FLOOR both: no energy to lose
+    monkeypatch.setattr(check, "model_cases", lambda: [])
+    monkeypatch.setattr(check, "codec_cases", lambda: [("hot codec", Lambertian(0.8), source)])
+    assert main(["check"]) == 1
+    out = capsys.readouterr().out
+    assert "albedo x" in out and "10.000" in out and "FAIL" in out

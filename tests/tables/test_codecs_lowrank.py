@@ -8,7 +8,7 @@ import pytest
 
 from _codec_cases import CASES, case_table
 from tables.codecs import CodecError, encode, load
-from tables.codecs.base import above_horizon, node_directions
+from tables.codecs.base import above_horizon, fill_invalid, node_directions
 from tables.interpolate import interpolate
 from tables.metrics import sample_pairs
 
@@ -48,10 +48,32 @@ def test_lowrank_eval_is_factor_by_factor_trilinear_in_log_space():
     wi, wo = sample_pairs(3000, seed=2)
     got = enc.eval(wi, wo)
     # the product of interpolated factors = the interpolated rank-r log table, then unmapped
-    log_q = interpolate(table.param.axes, enc.log_table(), table.param.coords(wi, wo))
-    cos = (wi[:, 2] * wo[:, 2])[:, None]
+    # by the nodes' c interpolated the same way (below-horizon nodes take their nearest kept one's)
+    coords = table.param.coords(wi, wo)
+    log_q = interpolate(table.param.axes, enc.log_table(), coords)
+    ni, no = node_directions(table.param)
+    c_nodes = (np.clip(ni[..., 2], 0, None) * np.clip(no[..., 2], 0, None)).reshape(table.param.shape + (1,))
+    cos = interpolate(table.param.axes, fill_invalid(c_nodes, table.mask & above_horizon(table.param)), coords)
     expected = np.maximum(np.exp(log_q) - enc._eps, 0.0) / cos
-    assert np.allclose(got, expected, rtol=1e-9, atol=1e-12)
+    up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    assert np.allclose(got[up], expected[up], rtol=1e-9, atol=1e-12)
+
+
+def test_lowrank_keeps_the_grazing_albedo_of_its_source():
+    """Dividing the interpolated ln(f c + ε) by the query's own c (not the nodes') made a
+    GGX's albedo at θi = 89.9° 29 times its table's (12.2 against 0.41; issue 17)."""
+    from sim.brdf import Distribution, Microfacet
+    from tables import Table, halfdiff3
+    from tables.table import directional_albedo
+
+    param = halfdiff3(24, 24, 32)
+    ni, no = node_directions(param)
+    table = Table(param, Microfacet(Distribution("ggx", 0.1, 0.1)).eval(ni, no).reshape(param.shape + (1,)))
+    t = np.radians([0.0, 60.0, 89.0, 89.9])
+    wi = np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=-1)
+    for rank in (4, 24):
+        ratio = directional_albedo(encode(table, "lowrank", rank=rank), wi) / directional_albedo(table, wi)
+        assert np.all((ratio > 0.5) & (ratio < 2.0)), (rank, ratio.ravel())
 
 
 def test_lowrank_hdf5_round_trip(tmp_path):
