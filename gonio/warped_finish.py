@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 
 from gonio.campaign_file import Campaign
 from gonio.campaign_log import CampaignLog
