@@ -7,7 +7,8 @@ direction arrays have shape ``(..., 3)`` and angle arrays shape ``(...)``; leadi
 broadcast against each other.
 
 Angles are computed with ``atan2`` of a sine-like and a cosine-like quantity, never with
-``arccos``, so they keep full relative precision at θ = 0 and θ = π/2.
+``arccos``, so they keep full relative precision at θ = 0 and θ = π/2.  The half/difference
+kernel uses :func:`sim.atan.atan2_poly` (vectorizable, within 2 ulp of libm's ``atan2``).
 
 References
 ----------
@@ -22,6 +23,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sim.atan import atan2_poly
 from sim.errors import DirectionError
 from sim.numerics import JIT, njit, prange, threads_for
 
@@ -152,29 +154,39 @@ def _rotate_about_y(w: Array, angle: Array) -> Array:
 @njit(inline="always", **JIT)
 def _azimuth(x: float, y: float) -> float:
     """φ of (x, y) in [0, 2π), 0 where undefined (signed zeros folded)."""
-    phi = math.atan2(y + 0.0, x + 0.0)  # in [-π, π]; not % 2π, which calls fmod (same result)
+    phi = atan2_poly(y, x)  # in (-π, π], -0.0 as +0.0; not % 2π, which calls fmod (same result)
     phi = phi + TWO_PI if phi < 0.0 else phi
     return 0.0 if phi >= TWO_PI else phi
+
+
+@njit(inline="always", **JIT)
+def half_diff_angles(ix: float, iy: float, iz: float, ox: float, oy: float, oz: float,
+                     azimuth_h: bool) -> tuple[float, float, float, float]:
+    """(θh, φh, θd, φd) of one pair (see :func:`to_half_diff`); φh is 0 unless ``azimuth_h``.
+
+    Branch-free (selects only) and libm-free (:func:`sim.atan.atan2_poly`), so that a loop
+    calling it vectorizes.
+    """
+    hx, hy, hz = ix + ox, iy + oy, iz + oz
+    norm = math.sqrt(hx * hx + hy * hy + hz * hz)
+    inv = 1.0 / norm if norm > 0.0 else 0.0
+    hx, hy = hx * inv, hy * inv
+    hz = hz * inv if norm > 0.0 else 1.0  # wi = -wo: h is taken as the normal
+    rho = math.sqrt(hx * hx + hy * hy)  # = sin θh; cos θh = hz (h is a unit vector)
+    inv_rho = 1.0 / rho if rho > 0.0 else 0.0
+    c = hx * inv_rho if rho > 0.0 else 1.0  # cos φh
+    s = hy * inv_rho  # sin φh
+    x1, y1 = c * ix + s * iy, -s * ix + c * iy  # R_z(-φh) wi
+    dx, dz = hz * x1 - rho * iz, rho * x1 + hz * iz  # R_y(-θh)
+    phi_h = _azimuth(hx, hy) if azimuth_h else 0.0
+    return atan2_poly(rho, hz), phi_h, atan2_poly(math.sqrt(dx * dx + y1 * y1), dz), _azimuth(dx, y1)
 
 
 @njit(parallel=True, **JIT)
 def _half_diff_rows(wi, wo, azimuth_h, out):
     for r in prange(wi.shape[0]):
-        ix, iy, iz = wi[r, 0], wi[r, 1], wi[r, 2]
-        hx, hy, hz = ix + wo[r, 0], iy + wo[r, 1], iz + wo[r, 2]
-        norm = math.sqrt(hx * hx + hy * hy + hz * hz)
-        if norm > 0.0:
-            hx, hy, hz = hx / norm, hy / norm, hz / norm
-        else:
-            hx, hy, hz = 0.0, 0.0, 1.0
-        rho = math.sqrt(hx * hx + hy * hy)  # = sin θh; cos θh = hz (h is a unit vector)
-        c, s = (hx / rho, hy / rho) if rho > 0.0 else (1.0, 0.0)  # cos φh, sin φh
-        x1, y1 = c * ix + s * iy, -s * ix + c * iy  # R_z(-φh) wi
-        dx, dz = hz * x1 - rho * iz, rho * x1 + hz * iz  # R_y(-θh)
-        out[r, 0] = math.atan2(rho, hz)
-        out[r, 1] = _azimuth(hx, hy) if azimuth_h else 0.0
-        out[r, 2] = math.atan2(math.sqrt(dx * dx + y1 * y1), dz)
-        out[r, 3] = _azimuth(dx, y1)
+        th, ph, td, pd = half_diff_angles(wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2], azimuth_h)
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = th, ph, td, pd
 
 
 def to_half_diff(wi: ArrayLike, wo: ArrayLike, azimuth_h: bool = True) -> tuple[Array, Array, Array, Array]:

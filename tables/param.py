@@ -38,10 +38,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import cartesian_to_spherical, from_half_diff, spherical_to_cartesian, to_half_diff
+from sim.numerics import SERIAL_BELOW_ROWS
+from tables._param_kernels import halfdiff3_coords, halfdiff3_coords_serial
 from tables.errors import GridError
 
 HALF_PI = 0.5 * math.pi
@@ -212,35 +215,42 @@ class Spherical4(Parameterization):
         return spherical_to_cartesian(ti, pi_), spherical_to_cartesian(to, po)
 
 
-class HalfDiff3(Parameterization):
+class _IsotropicHalfDiff(Parameterization):
+    """(θh, θd, φd) of an isotropic material; :meth:`coords` is one fused kernel for the
+    standard warps (θh square-root, θd and φd none), bit-identical to the generic path."""
+
+    axis_names = ("theta_h", "theta_d", "phi_d")
+    isotropic = True
+
+    def coords(self, wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
+        if tuple(a.warp for a in self.axes) != ("sqrt", "identity", "identity"):
+            return super().coords(wi, wo)
+        wi = np.ascontiguousarray(wi, dtype=np.float64).reshape(-1, 3)
+        wo = np.ascontiguousarray(wo, dtype=np.float64).reshape(-1, 3)
+        out = np.empty((wi.shape[0], 3))
+        serial = wi.shape[0] < SERIAL_BELOW_ROWS or numba.get_num_threads() == 1
+        (halfdiff3_coords_serial if serial else halfdiff3_coords)(wi, wo, bool(self.reciprocal), out)
+        return out
+
+    def _physical(self, wi, wo):
+        th, _, td, pd = to_half_diff(wi, wo, azimuth_h=False)
+        return th, td, np.mod(pd, math.pi if self.reciprocal else TWO_PI)
+
+    def _directions(self, th, td, pd):
+        return from_half_diff(th, np.zeros_like(th), td, pd)
+
+
+class HalfDiff3(_IsotropicHalfDiff):
     """Isotropic Rusinkiewicz (θh, θd, φd) with φd folded into [0, π) (the MERL layout)."""
 
     kind = "halfdiff3"
-    axis_names = ("theta_h", "theta_d", "phi_d")
     reciprocal = True
-    isotropic = True
-
-    def _physical(self, wi, wo):
-        th, _, td, pd = to_half_diff(wi, wo, azimuth_h=False)
-        return th, td, np.mod(pd, math.pi)
-
-    def _directions(self, th, td, pd):
-        return from_half_diff(th, np.zeros_like(th), td, pd)
 
 
-class HalfDiff3Unfolded(Parameterization):
+class HalfDiff3Unfolded(_IsotropicHalfDiff):
     """Isotropic Rusinkiewicz (θh, θd, φd) with φd over [0, 2π): no reciprocity assumed."""
 
     kind = "halfdiff3u"
-    axis_names = ("theta_h", "theta_d", "phi_d")
-    isotropic = True
-
-    def _physical(self, wi, wo):
-        th, _, td, pd = to_half_diff(wi, wo, azimuth_h=False)
-        return th, td, np.mod(pd, TWO_PI)
-
-    def _directions(self, th, td, pd):
-        return from_half_diff(th, np.zeros_like(th), td, pd)
 
 
 class HalfDiff4(Parameterization):
