@@ -105,8 +105,10 @@ class DetectorFirmware(Firmware):
         with simapi.mapped_errors():
             reading = self.instrument.measure()
         self.count += 1
-        self.saturated = self.faults.fires("saturate")
-        self.last = self._encode(reading, self.saturated)
+        fault = self.faults.fires("saturate")
+        self.last = self._encode(reading, fault)
+        # FO: this reading overflowed its range, injected or not (a fixed range too sensitive)
+        self.saturated = fault or "OVER" in next(t for t in self.last if t.startswith("F="))[2:].split(",")
         self.truth[self.count] = reading
         self.truth.pop(self.count - MAX_TRUTH, None)
         self.busy_until = float(self.instrument.now)  # measure() advanced the clock past the readout

@@ -26,6 +26,9 @@ MAX_STEPS = 2**31 - 1
 STAGE_SETTINGS = {"limit.min": "soft_min", "limit.max": "soft_max", "maxspeed": "max_speed", "accel": "acceleration"}
 #: Every ``get`` setting.
 GET_SETTINGS = ("device.id", "pos", *STAGE_SETTINGS)
+#: Commands that act on the whole controller: axis 0 only (``RJ BADAXIS`` on axes 1-4, so a
+#: ``system reset`` meant for one axis cannot reset all four).
+DEVICE_SCOPE = ("get device.id", "warnings clear", "system reset")
 #: Where along its distance an injected stall or limit hit stops the axis.
 FAULT_FRACTION = 0.5
 
@@ -57,6 +60,12 @@ class MotionFirmware(Firmware):
         self._cache: dict[str, tuple[tuple[float, int], Any]] = {}
 
     # -- state -----------------------------------------------------------------------------
+    @staticmethod
+    def _device_scope(req: Request) -> None:
+        """Refuse a controller-wide command sent to one axis (see :data:`DEVICE_SCOPE`)."""
+        if req.axis != 0:
+            raise Reject("BADAXIS")
+
     def _axes_of(self, axis: int) -> tuple[str, ...]:
         return AXES if axis == 0 else (AXES[axis - 1],)
 
@@ -160,6 +169,7 @@ class MotionFirmware(Firmware):
         axes = self._axes_of(req.axis)
         setting = setting.lower()
         if setting == "device.id":
+            self._device_scope(req)
             return self.identity
         if setting == "pos":  # the hot query: its tokens are cached with the positions
             return self._memo(f"pos{req.axis}", lambda: tuple(str(self._steps()[a]) for a in axes))
@@ -180,6 +190,7 @@ class MotionFirmware(Firmware):
             raise Reject("BADCOMMAND")
         active = self.flags(req.axis)
         if args:
+            self._device_scope(req)
             simapi.clear_faults(self.instrument)
             self.latched.clear()
             self._version += 1  # the cached fault flags are stale now
@@ -189,5 +200,6 @@ class MotionFirmware(Firmware):
         (what,) = expect_args(req, 1)
         if what.lower() != "reset":
             raise Reject("BADCOMMAND")
+        self._device_scope(req)
         self.reset_device()
         return ()
