@@ -18,6 +18,7 @@ import numpy as np
 import tables
 from gonio.campaign import run_campaign
 from gonio.campaign_file import check_campaign
+from gonio.errors import GonioError
 from sim.geometry import spherical_to_cartesian
 
 CAMPAIGN = {
@@ -30,7 +31,11 @@ CAMPAIGN = {
 
 
 def main(out_dir: str) -> int:
-    campaign = check_campaign(CAMPAIGN, pathlib.Path(out_dir) / "api_example.toml")
+    try:
+        campaign = check_campaign(CAMPAIGN, pathlib.Path(out_dir) / "api_example.toml")
+    except GonioError as exc:  # a missing OUT_DIR, among others: every problem, no traceback
+        print(f"run_campaign.py: {exc}", file=sys.stderr)
+        return 2
     summary = run_campaign(campaign, progress=False)
     print(summary.format())
     table = tables.open(campaign.output)["measured"]

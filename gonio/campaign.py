@@ -34,9 +34,9 @@ import numpy as np
 from gonio import messages as msgs
 from gonio.campaign_file import Campaign
 from gonio.campaign_log import CampaignLog
-from gonio.campaign_plan import build_plan
+from gonio.campaign_plan import build_plan, dry_run
 from gonio.campaign_summary import Summary, fill_counts, finish
-from gonio.errors import CampaignError, UnreachablePoseError
+from gonio.errors import CampaignError, NothingMeasuredError, UnreachablePoseError
 from gonio.instrument import Gonioreflectometer, Measurement
 from sim.instrument import CALIBRATION_POSES
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION
@@ -87,9 +87,8 @@ def sequential_channels(campaign: Campaign) -> int | None:
 
 def count_measures(campaign: Campaign) -> int | None:
     """Measurements of a dry run of the plan (None for plans whose poses depend on readings)."""
-    if campaign.spec["plan"]["kind"] in ("adaptive", "warped"):
-        return None
-    return sum(isinstance(m, msgs.Measure) for m in build_plan(campaign.spec["plan"]))
+    run = dry_run(campaign.spec["plan"])
+    return None if run is None else run[0]
 
 
 class Session:
@@ -321,7 +320,27 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
     stop = stop or threading.Event()
     wall0 = time.monotonic()
     spec = campaign.spec
-    summary = Summary(spec["name"], str(campaign.output))
+    summary = Summary(spec["name"], str(campaign.output), campaign_file=str(campaign.path or ""))
+    if resume and not campaign.output.exists():
+        print(f"{campaign.output} does not exist: nothing to resume, starting afresh", file=stream, flush=True)
+    try:
+        _run(campaign, summary, resume, progress, stream, stop)
+    except NothingMeasuredError as exc:
+        # the file holds calibrations and refusals only: remove it so that a rerun starts afresh
+        campaign.output.unlink(missing_ok=True)
+        raise NothingMeasuredError(f"{exc}; removed {campaign.output}, which held no usable reading, "
+                                   "so a rerun starts afresh") from None
+    if not summary.paused and campaign.output.exists():
+        compact_file(campaign.output)
+    summary.wall_time_s = time.monotonic() - wall0
+    summary.bytes = os.path.getsize(campaign.output) if campaign.output.exists() else 0
+    return summary
+
+
+def _run(campaign: Campaign, summary: Summary, resume: bool, progress: Any, stream: TextIO,
+         stop: threading.Event) -> None:
+    """The body of :func:`run_campaign`: connect, run the plan, fill ``summary``, finish."""
+    spec = campaign.spec
     with CampaignLog(campaign.output, spec, spec["seed"], resume) as log, connected(campaign) as link:
         gonio, ref = link.gonio, link.reference
         log.wavelengths_nm = link.wavelengths_nm
@@ -344,11 +363,6 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
         fill_counts(summary, rows, log, det.get("integration_time_s", 0.05))
         if not summary.paused:
             finish(summary, campaign, log, rows, ref, link.wavelengths_nm, session.result)
-    if not summary.paused and campaign.output.exists():
-        compact_file(campaign.output)
-    summary.wall_time_s = time.monotonic() - wall0
-    summary.bytes = os.path.getsize(campaign.output) if campaign.output.exists() else 0
-    return summary
 
 
 __all__ = ["Summary", "Paused", "Connection", "run_campaign", "count_measures", "connected", "sigint_pauses", "Session",

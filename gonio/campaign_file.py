@@ -224,6 +224,32 @@ def _output_problems(out: Mapping[str, Any], where: str) -> list[str]:
     return []
 
 
+def _folder_problems(spec: Mapping[str, Any], base_dir: pathlib.Path) -> list[str]:
+    """The output file's folder (and the EXR preview's) must exist: a run creates files, not folders."""
+    out = spec.get("output", {})
+    problems = []
+    for key in ("file", "exr"):
+        name = out.get(key)
+        if not name:
+            continue
+        path = pathlib.Path(name) if pathlib.Path(name).is_absolute() else base_dir / name
+        if not path.parent.is_dir():
+            problems.append(f"{ROOT}.output.{key}: the folder {path.parent} does not exist (create it first)")
+    return problems
+
+
+def _blind_problems(plan: Mapping[str, Any], where: str) -> list[str]:
+    """A plan whose every pose is blind measures nothing: refuse it before anything is written."""
+    from gonio.campaign_plan import dry_run
+
+    run = dry_run(plan)
+    if run is None or run[0]:
+        return []
+    reasons = ", ".join(f"{k} {v}" for k, v in sorted(run[1].items())) or "no poses at all"
+    return [f"{where}: every pose of the plan is blind ({reasons}); it would measure nothing "
+            f"(the instrument reaches θ up to its grazing limits; see sim.instrument.blind_reason)"]
+
+
 def _reciprocity_problems(plan: dict, sample: Any, where: str) -> list[str]:
     """Set ``plan["reciprocal"]`` to the sample's declaration when not given; refuse a fold
     the sample does not declare.  Without a sample (real hardware) nothing is declared:
@@ -261,8 +287,11 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
         from gonio.warped_campaign import plan_problems
 
         problems += plan_problems(spec, sample, f"{ROOT}.plan")
+    problems += _folder_problems(spec, base)
+    if "plan" in spec and not problems:
+        problems += _blind_problems(spec["plan"], f"{ROOT}.plan")
     det = spec.get("detector", {})
-    if det.get("read") == "sequential" and not det.get("channels") and sample is None:
+    if det.get("read") == "sequential" and not det.get("channels") and sample is None and "sample" not in spec:
         problems.append(f"{ROOT}.detector.channels: needed for sequential reading without a [sample]")
     if problems:
         raise CampaignFileError(where, problems)

@@ -76,6 +76,26 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
     raise ValueError(f"unknown plan kind {kind!r}")  # the schema rules this out
 
 
+#: Plan kinds whose poses depend on the readings: no dry run can count them.
+ADAPTIVE_KINDS = ("adaptive", "warped")
+
+
+def dry_run(plan: Mapping[str, Any]) -> tuple[int, dict[str, int]] | None:
+    """``(measurements, {blind reason: poses})`` of the plan run without an instrument, or
+    None for the kinds in :data:`ADAPTIVE_KINDS`."""
+    from gonio import messages as msgs
+
+    if plan["kind"] in ADAPTIVE_KINDS:
+        return None
+    measures, blind = 0, {}
+    for msg in build_plan(plan):
+        if isinstance(msg, msgs.Measure):
+            measures += 1
+        elif isinstance(msg, msgs.Blind):
+            blind[msg.reason] = blind.get(msg.reason, 0) + 1
+    return measures, blind
+
+
 def _grid_spherical4(n_theta: int, n_phi: int) -> Spherical4:
     """spherical4 whose nodes are the grid plan's poses (θ cell centres, φ = k 2π/n)."""
     t, p = theta_nodes(n_theta), phi_nodes(n_phi)
@@ -125,6 +145,12 @@ def calibrated_rows(rows: NDArray, reference: Any) -> NDArray:
     return out
 
 
+def usable(rows: NDArray) -> NDArray:
+    """The measurement rows a table can be made of: not calibration, not blind, finite values."""
+    keep = ((rows["flags"] & (FLAG_BLIND | FLAG_CALIBRATION)) == 0) & np.all(np.isfinite(rows["value"]), axis=1)
+    return rows[keep]
+
+
 def _images(rows: NDArray, sym: plans.Symmetry, isotropic_steps: int) -> NDArray:
     """Rows plus their images under the symmetries gridding does not apply itself.
 
@@ -156,8 +182,7 @@ def grid_readings(rows: NDArray, plan: Mapping[str, Any], output: Mapping[str, A
     """The campaign's table from its log rows (calibrated against ``reference``, symmetrized, gridded)."""
     param = table_param(plan, output)
     sym = symmetry_of(plan)
-    meas = calibrated_rows(rows, reference)
-    meas = meas[((meas["flags"] & FLAG_BLIND) == 0) & np.all(np.isfinite(meas["value"]), axis=1)]
+    meas = usable(calibrated_rows(rows, reference))
     steps = param.axes[1].size if isinstance(param, Spherical4) and param.axes[1].period else 1
     meas = _images(meas, sym, steps)
     samples = samples_from_readings(meas, pose=output["pose"])
@@ -180,8 +205,7 @@ def reading_error(rows: NDArray, truth: Any, reference: Any = None) -> float:
     commanded poses (what the instrument measured, before any gridding)."""
     from gonio.poses import directions
 
-    meas = calibrated_rows(rows, reference)
-    meas = meas[((meas["flags"] & FLAG_BLIND) == 0) & np.all(np.isfinite(meas["value"]), axis=1)]
+    meas = usable(calibrated_rows(rows, reference))
     if not len(meas):
         return math.nan
     wi, wo = directions(meas["commanded"])
@@ -199,6 +223,6 @@ def table_error(table: Table, truth: Any) -> float:
 
 
 __all__ = [
-    "build_plan", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "grid_readings", "table_error",
+    "build_plan", "dry_run", "ADAPTIVE_KINDS", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "usable", "grid_readings", "table_error",
     "reading_error", "scatter_bandwidth",
 ]

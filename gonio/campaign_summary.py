@@ -16,8 +16,8 @@ import numpy as np
 
 from gonio.campaign_file import Campaign
 from gonio.campaign_log import CampaignLog
-from gonio.campaign_plan import grid_readings, reading_error, table_error
-from gonio.errors import CampaignError
+from gonio.campaign_plan import grid_readings, reading_error, table_error, usable
+from gonio.errors import NothingMeasuredError
 from tables.store import FLAG_CALIBRATION, FLAG_RETRIED
 
 
@@ -44,6 +44,8 @@ class Summary:
     group: str = "tables"  #: where the table is: /tables (grids), /warped or /ndf
     error_at: str = "at its valid nodes"  #: where the table's error was taken
     notes: list[str] = field(default_factory=list)  #: plan-specific lines (e.g. the NDF's error)
+    campaign_file: str = ""  #: the campaign file (named in the resume hint)
+    preview: str = ""  #: the EXR preview written, with how many of its pixels were filled
     ndf_error: float | None = None  #: a recovered NDF's error against the sample's own D
     offset_bias: float | None = None  #: what the retro pass's offset changes in the sample's NDF
 
@@ -62,7 +64,7 @@ class Summary:
         if self.recoveries:
             lines.append("recoveries      " + ", ".join(f"{k} {v}" for k, v in sorted(self.recoveries.items())))
         if self.paused:
-            lines.append("PAUSED          resume with: gonio run CAMPAIGN.toml --resume")
+            lines.append(f"PAUSED          resume with: gonio run {self.campaign_file or 'CAMPAIGN.toml'} --resume")
         else:
             filled = f", {self.filled_cells} filled from neighbours" if self.filled_cells else ""
             lines.append(f"table           /{self.group}/{self.table}: {self.valid_cells} of {self.cells} cells "
@@ -71,6 +73,8 @@ class Summary:
                 lines.append(f"error vs truth  table {100 * self.error:.3f} % {self.error_at}, readings "
                              f"{100 * self.reading_error:.3f} % at their poses (cosine-weighted relative RMSE)")
             lines += self.notes
+            if self.preview:
+                lines.append(f"preview         {self.preview}")
         return "\n".join(lines)
 
 
@@ -93,8 +97,10 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
 
     ``retro_ndf`` and ``warped`` plans build their result from the plan's return value
     (:mod:`gonio.warped_finish`) instead of gridding."""
-    if log.store is None or not len(rows):
-        raise CampaignError("the campaign took no readings; nothing to grid")
+    if log.store is None or not len(usable(rows)):
+        raise NothingMeasuredError(f"the campaign took no usable reading ({summary.readings} logged, blind: "
+                                   f"{', '.join(f'{k} {v}' for k, v in sorted(summary.blind.items())) or 'none'}); "
+                                   "nothing to grid")
     spec = campaign.spec
     if spec["plan"]["kind"] in ("retro_ndf", "warped"):
         from gonio.warped_finish import finish_warped
@@ -114,4 +120,12 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
         from tables.exr import export_preview
 
         path = exr if os.path.isabs(exr) else os.path.join(campaign.base_dir, exr)
-        export_preview(path, table)
+        summary.preview = f"{path} ({preview_note(export_preview(path, table))})"
+
+
+def preview_note(written: Any) -> str:
+    """How many pixels of an exported image show no measured cell (a :class:`tables.exr.Exported`)."""
+    if not written.filled:
+        return "every pixel from measured cells"
+    return (f"{written.filled} of {written.pixels} pixels filled from the nearest measured cell; "
+            "its 'coverage' channel marks them 0")

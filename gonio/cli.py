@@ -29,9 +29,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options whose value may start with a minus sign (``--wi-deg -30,0``), which argparse
+#: would otherwise take for an option of its own.
+SIGNED_OPTIONS = ("--wi-deg", "--wo-deg")
+
+
+def join_signed_values(argv: Sequence[str]) -> list[str]:
+    """``["--wi-deg", "-30,0"]`` -> ``["--wi-deg=-30,0"]`` for the :data:`SIGNED_OPTIONS`."""
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        token = argv[k]
+        if token in SIGNED_OPTIONS and k + 1 < len(argv) and argv[k + 1][:2].lstrip("-")[:1].isdigit() \
+                and argv[k + 1].startswith("-"):
+            out.append(f"{token}={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(token)
+        k += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_signed_values(sys.argv[1:] if argv is None else list(argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

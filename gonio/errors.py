@@ -59,6 +59,10 @@ class CampaignError(GonioError):
     """A campaign cannot run or resume (existing output, changed campaign file, ...)."""
 
 
+class NothingMeasuredError(CampaignError):
+    """A campaign ended without one usable reading (every pose blind or refused): no table."""
+
+
 class NDFRecoveryError(PlanError):
     """The microfacet NDF cannot be recovered from the retro-reflection readings (no usable
     reading, or the power iteration did not converge within its iterations)."""

@@ -77,6 +77,12 @@ def _type_name(kind: type | tuple[type, ...]) -> str:
                         "list": "list", "dict": "table"}.get(k.__name__, k.__name__) for k in kinds)
 
 
+def _a(kind: type | tuple[type, ...]) -> str:
+    """The type's name with its article: "a string", "an integer"."""
+    name = _type_name(kind)
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
 def _check_number(path: str, value: Any, spec: Field) -> list[str]:
     problems = []
     if spec.lo is not None and value < spec.lo:
@@ -88,7 +94,7 @@ def _check_number(path: str, value: Any, spec: Field) -> list[str]:
 
 def _check_field(path: str, value: Any, spec: Field) -> list[str]:
     if not _type_ok(value, spec.kind):
-        return [f"{path}: must be a {_type_name(spec.kind)}; got {type(value).__name__} {value!r}"]
+        return [f"{path}: must be {_a(spec.kind)}; got {type(value).__name__} {value!r}"]
     problems: list[str] = []
     if spec.choices is not None and value not in spec.choices:
         problems.append(f"{path}: must be one of {', '.join(map(repr, spec.choices))}; got {value!r}")
@@ -97,7 +103,7 @@ def _check_field(path: str, value: Any, spec: Field) -> list[str]:
     if isinstance(value, list) and spec.items is not None:
         for j, item in enumerate(value):
             if not _type_ok(item, spec.items):
-                problems.append(f"{path}[{j}]: must be a {_type_name(spec.items)}; got {item!r}")
+                problems.append(f"{path}[{j}]: must be {_a(spec.items)}; got {item!r}")
             elif isinstance(item, (int, float)) and not isinstance(item, bool):
                 problems += _check_number(f"{path}[{j}]", item, spec)
     if not problems and spec.check is not None:

@@ -60,6 +60,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"gonio demo: serving the mock instrument on ptys; measuring {DEMO['sample']['model']} "
           f"(GGX, gold) into {campaign.output}", flush=True)
     summary = run_campaign(campaign, progress=not args.no_progress, stream=sys.stderr)
-    print(summary.format())
-    print(f"preview         {out / DEMO['output']['exr']}")
+    print(summary.format())  # its "preview" line names the EXR
     return 0

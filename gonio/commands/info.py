@@ -37,11 +37,30 @@ def _log_lines(path: str) -> list[str]:
     plan = spec.get("plan", {})
     return [
         f"campaign        {spec.get('name') or '(unnamed)'}: {plan.get('kind', '?')} plan, seed {spec.get('seed')}",
+        *_spec_lines(path, spec),
         f"log             {int(np.count_nonzero(~cal))} readings + {int(np.count_nonzero(cal))} calibration, "
         f"{channels} channel(s)",
         f"flags           blind {count(FLAG_BLIND)}, saturated {count(FLAG_SATURATED)}, retried {count(FLAG_RETRIED)}",
         f"instrument time {t:.1f} s (to the last reading's start)",
     ]
+
+
+def _spec_lines(path: str, spec: dict) -> list[str]:
+    """The sample spec and the EXR preview the campaign wrote (found beside the file)."""
+    import json
+
+    sample = spec.get("sample")
+    lines = [f"sample          {json.dumps(sample, sort_keys=True) if sample else 'none (real hardware)'}"]
+    out = spec.get("output", {})
+    exr, file = out.get("exr") or "", out.get("file") or ""
+    if exr:
+        # both names are relative to the campaign file's folder; the h5 file is found at `path`
+        where = exr if os.path.isabs(exr) else os.path.join(os.path.dirname(path),
+                                                             os.path.relpath(exr, os.path.dirname(file) or "."))
+        lines.append(f"preview         {where} ({'present' if os.path.exists(where) else 'not written yet'})")
+    else:
+        lines.append("preview         none ([output] exr not set)")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:

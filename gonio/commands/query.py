@@ -22,18 +22,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def parse_direction(text: str, option: str):
-    """``"30,90"`` -> unit vector (3,) of θ = 30°, φ = 90°."""
-    import numpy as np
+def normalized_direction(text: str, option: str) -> tuple[float, float]:
+    """``"θ,φ"`` in degrees -> (θ, φ) with θ in [0, 90] and φ in [0, 360).
 
-    from sim.geometry import spherical_to_cartesian
+    A negative θ (in-plane convention: the other side of the normal) is θ = |θ| at φ + 180°;
+    φ is taken modulo 360.  θ beyond ±90° (below the horizon) and non-finite values are
+    refused with a :class:`~gonio.errors.UsageError` naming the option.
+    """
+    import math
 
     try:
         theta, phi = (float(x) for x in text.split(","))
     except ValueError:
         raise UsageError(f"{option} {text!r}: expected θ,φ in degrees, e.g. 30,0") from None
-    if not (0.0 <= theta <= 90.0 and np.isfinite(phi)):
-        raise UsageError(f"{option} {text!r}: θ must lie in [0, 90] degrees")
+    if not (math.isfinite(theta) and math.isfinite(phi)):
+        raise UsageError(f"{option} {text!r}: θ and φ must be finite numbers of degrees")
+    if not -90.0 <= theta <= 90.0:
+        raise UsageError(f"{option} {text!r}: θ must lie in [-90, 90] degrees (a negative θ is the "
+                         f"mirror side, φ + 180°); got {theta:g}")
+    if theta < 0.0:
+        theta, phi = -theta, phi + 180.0
+    return theta, phi % 360.0 + 0.0
+
+
+def parse_direction(text: str, option: str):
+    """``"30,90"`` -> unit vector (3,) of θ = 30°, φ = 90° (see :func:`normalized_direction`);
+    an angle that had to be normalized is said on stderr."""
+    import sys
+
+    import numpy as np
+
+    from sim.geometry import spherical_to_cartesian
+
+    theta, phi = normalized_direction(text, option)
+    given = tuple(float(x) for x in text.split(","))
+    if given != (theta, phi):
+        print(f"{option} {text}: taken as θ = {theta:g}°, φ = {phi:g}°", file=sys.stderr)
     return spherical_to_cartesian(np.radians(theta), np.radians(phi))
 
 

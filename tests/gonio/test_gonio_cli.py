@@ -43,7 +43,8 @@ def test_demo_writes_table_preview_and_summary(tmp_path, capsys):
 
     channels, attrs = read_exr(tmp_path / "demo_preview.exr")
     assert attrs["kind"] == "preview" and all(np.all(np.isfinite(v)) for v in channels.values())
-    assert sorted(channels) == ["B", "G", "R"]  # RGB gold, read one filter-wheel channel at a time
+    assert sorted(channels) == ["B", "G", "R", "coverage"]  # RGB gold, read one filter-wheel channel at a time
+    assert f"preview         {tmp_path / 'demo_preview.exr'} (" in out
     assert main(["demo", "--out", str(tmp_path), "--size", "1"]) == 2
 
 
