@@ -157,14 +157,14 @@ def _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset
 
 
 @njit(inline="always", **JIT)
-def _lerp3(v, b, d0, d1, d2, t0, t1, t2):
-    """Trilinear blend of the 8 corners at flat offset b of the flat values v (no mask)."""
-    s1, s2 = 1.0 - t1, 1.0 - t2
+def _lerp3(v, b, d0, d1, d2, s0, s1, s2, t0, t1, t2):
+    """Trilinear blend of the 8 corners at flat offset b of the flat values v (no mask), with
+    weights s = 1 - t and t per axis (in the precision of v, so that no value is converted)."""
     e00 = s2 * v[_u(b)] + t2 * v[_u(b + d2)]
     e01 = s2 * v[_u(b + d1)] + t2 * v[_u(b + d1 + d2)]
     e10 = s2 * v[_u(b + d0)] + t2 * v[_u(b + d0 + d2)]
     e11 = s2 * v[_u(b + d0 + d1)] + t2 * v[_u(b + d0 + d1 + d2)]
-    return (1.0 - t0) * (s1 * e00 + t1 * e01) + t0 * (s1 * e10 + t1 * e11)
+    return s0 * (s1 * e00 + t1 * e01) + t0 * (s1 * e10 + t1 * e11)
 
 
 @njit(inline="always", **JIT)
@@ -185,11 +185,18 @@ def _prefetch_corners(address, row_bytes, node, d0, d1, d2, span, ndim):
 
 
 @njit(inline="always", **JIT)
-def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
+def _blend_rgb(start, n_rows, v, bases, delta, tt, tw, o):
     """The common case of :func:`_blend_block`: 3 or 4 axes, 3 channels, no mask, linear;
-    rows with a NaN coordinate (base < 0) get NaN."""
+    rows with a NaN coordinate (base < 0) get NaN.
+
+    ``v`` may be float32 or float64 (a node's 3 channels span 12 or 24 bytes).  The blend
+    runs in the precision of ``v``: each row's weights 1 - t and t go through the scratch
+    ``tw`` (2, D) of v's dtype, which rounds them once.  On a
+    float32 table that saves converting the 24 or 48 corner values of every query to
+    float64 (measured: 13 % of the time on a cache-resident table), at a cost of a few
+    float32 roundings (relative error ~1e-7, the table's own precision)."""
     ndim = delta.shape[0]
-    address = v.ctypes.data
+    address, row_bytes = v.ctypes.data, 3 * v.itemsize
     for j in range(n_rows):
         r = 3 * (start + j)
         if bases[j] < 0:
@@ -198,24 +205,28 @@ def _blend_rgb(start, n_rows, v, bases, delta, tt, o):
         b = 3 * bases[j]
         ahead = j + PREFETCH_ROWS
         if ahead < n_rows and bases[ahead] >= 0:
-            _prefetch_corners(address, 24, bases[ahead], delta[0, ahead], delta[1, ahead],
-                              delta[min(2, ndim - 2), ahead], 24 * delta[ndim - 1, ahead] + 23, ndim)
+            _prefetch_corners(address, row_bytes, bases[ahead], delta[0, ahead], delta[1, ahead],
+                              delta[min(2, ndim - 2), ahead], row_bytes * delta[ndim - 1, ahead] + row_bytes - 1, ndim)
+        for d in range(ndim):
+            tw[0, d] = 1.0 - tt[d, j]
+            tw[1, d] = tt[d, j]
         if ndim == 3:
-            d0, d1, d2, t0, t1, t2 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], tt[0, j], tt[1, j], tt[2, j]
-            o[r] = _lerp3(v, b, d0, d1, d2, t0, t1, t2)
-            o[r + 1] = _lerp3(v, b + 1, d0, d1, d2, t0, t1, t2)
-            o[r + 2] = _lerp3(v, b + 2, d0, d1, d2, t0, t1, t2)
+            d0, d1, d2 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j]
+            s0, s1, s2, t0, t1, t2 = tw[0, 0], tw[0, 1], tw[0, 2], tw[1, 0], tw[1, 1], tw[1, 2]
+            o[r] = _lerp3(v, b, d0, d1, d2, s0, s1, s2, t0, t1, t2)
+            o[r + 1] = _lerp3(v, b + 1, d0, d1, d2, s0, s1, s2, t0, t1, t2)
+            o[r + 2] = _lerp3(v, b + 2, d0, d1, d2, s0, s1, s2, t0, t1, t2)
         else:
             d0, d1, d2, d3 = 3 * delta[0, j], 3 * delta[1, j], 3 * delta[2, j], 3 * delta[3, j]
-            t0, t1, t2, t3 = tt[0, j], tt[1, j], tt[2, j], tt[3, j]
-            s0 = 1.0 - t0
+            s0, s1, s2, s3 = tw[0, 0], tw[0, 1], tw[0, 2], tw[0, 3]
+            t0, t1, t2, t3 = tw[1, 0], tw[1, 1], tw[1, 2], tw[1, 3]
             for c in range(3):
-                o[r + c] = (s0 * _lerp3(v, b + c, d1, d2, d3, t1, t2, t3)
-                            + t0 * _lerp3(v, b + d0 + c, d1, d2, d3, t1, t2, t3))
+                o[r + c] = (s0 * _lerp3(v, b + c, d1, d2, d3, s1, s2, s3, t1, t2, t3)
+                            + t0 * _lerp3(v, b + d0 + c, d1, d2, d3, s1, s2, s3, t1, t2, t3))
 
 
 @njit(inline="always", **JIT)
-def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, cw, ci, out):
+def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, tw, cw, ci, out):
     """Results of a located block into rows start .. start + n_rows of out.
 
     Linear with 3 channels, no mask, on 3 or 4 axes takes :func:`_blend_rgb`.  Otherwise
@@ -230,7 +241,7 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
     v = values.reshape(-1)
     o = out.reshape(-1)
     if not has_mask and channels == 3 and not nearest and (ndim == 3 or ndim == 4):
-        _blend_rgb(start, n_rows, v, bases, delta, tt, o)
+        _blend_rgb(start, n_rows, v, bases, delta, tt, tw, o)
         return
     address, row_bytes, mask_address = v.ctypes.data, channels * v.itemsize, mask.ctypes.data
     for j in range(n_rows):
@@ -318,6 +329,7 @@ def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform,
         bases = np.empty(BLOCK, dtype=np.int64)
         delta = np.empty((ndim, BLOCK), dtype=np.int64)
         tt = np.empty((ndim, BLOCK), dtype=np.float64)
+        tw = np.empty((2, ndim), dtype=values.dtype)
         xs = np.empty((ndim, BLOCK), dtype=np.float64)
         cw = np.empty(1 << ndim, dtype=np.float64)
         ci = np.empty(1 << ndim, dtype=np.int64)
@@ -327,7 +339,7 @@ def _kernel(coords, values, mask, has_mask, lo, inv_step, size, period, uniform,
             _axis_major(flat_coords, start, n_rows, xs)
             _locate_block(xs, n_rows, lo, inv_step, size, period, uniform, nodes, offset, stride, nearest,
                           bases, delta, tt)
-            _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, cw, ci,
+            _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, bases, delta, tt, tw, cw, ci,
                          out)
 
 

@@ -18,6 +18,10 @@ class GridError(TableError):
     """A grid, axis, parameterization or values array is inconsistent (names the axis)."""
 
 
+class PrecisionError(GridError):
+    """A storage precision other than float32 or float64 was asked for (names the value)."""
+
+
 class FormatError(TableError):
     """A measured-data file is malformed or unsupported.
 

@@ -18,6 +18,8 @@ Rules, in order:
 4. **No support → masked.** A node with no sample within 3b, or with kernel mass Σk below
    ``min_support``, is masked; so is a node whose direction pair lies below the horizon.
 
+The table stores float32 unless ``dtype=np.float64`` is asked for (:mod:`tables.precision`).
+
 The default bandwidth b is the larger of the grid's finest angular spacing and twice the
 median nearest-neighbour distance between the samples in the embedding.
 """
@@ -25,6 +27,7 @@ median nearest-neighbour distance between the samples in the embedding.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +36,7 @@ from scipy.spatial import cKDTree
 from sim.geometry import half_vector, to_half_diff, spherical_to_cartesian
 from tables.errors import GridError
 from tables.param import Parameterization
+from tables.precision import DEFAULT_DTYPE, value_dtype
 from tables.samples import ScatteredSamples
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION, FLAG_DARK, FLAG_SATURATED
 from tables.table import Table
@@ -116,7 +120,8 @@ def _default_bandwidth(param: Parameterization, points: NDArray) -> float:
 
 def grid(samples: ScatteredSamples, param: Parameterization, *, reciprocal: bool = True,
          isotropic: bool = True, bandwidth: float | None = None, min_support: float = 1e-3,
-         exact_tol: float = 1e-6, method: str = "linear", name: str = "gridded") -> Table:
+         exact_tol: float = 1e-6, method: str = "linear", name: str = "gridded",
+         dtype: Any = DEFAULT_DTYPE) -> Table:
     """Grid scattered samples onto ``param``; see the module docstring for the rules.
 
     Parameters
@@ -131,12 +136,23 @@ def grid(samples: ScatteredSamples, param: Parameterization, *, reciprocal: bool
         Minimum kernel mass Σk for a node to be valid.
     exact_tol : float
         On-grid tolerance, in node spacings.
+    dtype : {float32, float64}
+        Storage precision of the values and uncertainties (:mod:`tables.precision`); the
+        estimate is computed in float64 and rounded once.
 
     Returns
     -------
     Table
         With ``uncertainty`` set and provenance recording the rules used.
+
+    Raises
+    ------
+    GridError
+        No samples, or a bandwidth that is not a positive finite angle.
+    PrecisionError
+        ``dtype`` is not float32 or float64.
     """
+    dtype = value_dtype(dtype)
     if samples.count == 0:
         raise GridError("no samples to grid")
     wi, wo, vals, unc = _symmetrized(samples, reciprocal)
@@ -163,7 +179,7 @@ def grid(samples: ScatteredSamples, param: Parameterization, *, reciprocal: bool
             "source": samples.metadata.get("source", "")}
     table_unc = out_unc if samples.uncertainty is not None else None
     return Table(param, out.reshape(shape + (channels,)), valid.reshape(shape), method=method,
-                 wavelengths_nm=samples.wavelengths_nm, provenance=prov, name=name,
+                 wavelengths_nm=samples.wavelengths_nm, provenance=prov, name=name, dtype=dtype,
                  uncertainty=None if table_unc is None else table_unc.reshape(shape + (channels,)))
 
 

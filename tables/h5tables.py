@@ -1,9 +1,10 @@
 """Gridded tables in HDF5: write, validate, read (eagerly or lazily), and ``tables.open``.
 
 A table lives in the group ``/tables/<name>`` (layout in ``docs/file-format.md``): datasets
-``values`` (grid + (C,), float64), ``mask`` (grid, uint8, 1 = valid), optional
-``uncertainty``, and ``axes/<d>`` (node positions in grid coordinates), with the
-parameterization, units, channels, wavelengths and provenance as attributes.
+``values`` (grid + (C,), float32 or float64: the table's own precision, kept on reading),
+``mask`` (grid, uint8, 1 = valid), optional ``uncertainty`` (like ``values``), and
+``axes/<d>`` (node positions in grid coordinates), with the parameterization, units,
+channels, wavelengths and provenance as attributes.
 
 Chunking matches the query pattern: a chunk is one slab of axis 0 (one θh for halfdiff,
 one θi row for spherical4), split along axis 1 when a slab exceeds :data:`CHUNK_BYTES`, so a
@@ -29,6 +30,7 @@ from tables.h5probe import probe
 from tables.h5safe import guarded, json_attr, open_read
 from tables.lazy import LazyGrid
 from tables.param import Parameterization, from_description
+from tables.precision import kept_dtype
 from tables.table import Table
 
 FORMAT_NAME = "gonio-campaign"
@@ -128,13 +130,15 @@ def write_table_group(f: h5py.File, table: Table, name: str, filter: str = "gzip
     g = root.create_group(name)
     opts = dict(FILTERS[filter], fletcher32=True)
     shape = tuple(table.values.shape)
-    vals = g.create_dataset("values", shape=shape, dtype="<f8", chunks=chunk_shape(shape), **opts)
+    dtype = table.dtype.newbyteorder("<")  # the table's precision, stored little-endian
+    chunks = chunk_shape(shape, dtype.itemsize)
+    vals = g.create_dataset("values", shape=shape, dtype=dtype, chunks=chunks, **opts)
     for i in range(shape[0]):
-        vals[i] = np.asarray(table.values[i], dtype=np.float64)
+        vals[i] = np.asarray(table.values[i], dtype=dtype)
     g.create_dataset("mask", data=table.mask.astype(np.uint8), chunks=chunk_shape(table.mask.shape, 1),
                      compression="gzip", compression_opts=4, shuffle=False, fletcher32=True)
     if table.uncertainty is not None:
-        g.create_dataset("uncertainty", data=np.asarray(table.uncertainty[...]), chunks=chunk_shape(shape), **opts)
+        g.create_dataset("uncertainty", data=np.asarray(table.uncertainty[...], dtype=dtype), chunks=chunks, **opts)
     write_param(g, table.param)
     g.attrs.update({
         "units": table.units, "channels": table.channels,
@@ -177,7 +181,7 @@ def _wavelengths(path: str, g: h5py.Group, channels: int) -> np.ndarray | None:
 
 
 def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: int = 512 << 20) -> Table:
-    """Read and validate ``/tables/<name>`` of an open file.
+    """Read and validate ``/tables/<name>`` of an open file (values keep the file's precision).
 
     ``lazy=None`` reads tables above :data:`LAZY_BYTES` lazily (the file must stay open).
     Whatever is wrong with the file raises :class:`StoreError` naming the object.
@@ -208,7 +212,7 @@ def _read_table(f: h5py.File, path: str, where: str, name: str, lazy: bool | Non
     if unc is not None and (not isinstance(unc, h5py.Dataset) or unc.dtype.kind != "f" or unc.shape != values.shape):
         raise StoreError(path, f"{where}/uncertainty", f"expected float {values.shape}")
     if lazy is None:
-        lazy = values.size * 8 > LAZY_BYTES
+        lazy = values.size * kept_dtype(values.dtype).itemsize > LAZY_BYTES
     data = LazyGrid(values, cache_bytes) if lazy else values[...]
     prov = json_attr(path, g, "provenance_json")
     wl = _wavelengths(path, g, channels)

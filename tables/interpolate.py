@@ -2,6 +2,8 @@
 
 Shapes: ``values`` is ``grid_shape + (C,)``; queries are grid coordinates ``(..., D)``;
 results are ``(..., C)``.  Nodes may be non-uniform (binary search) or uniform (O(1) index).
+Values may be float32 or float64 (read as they are stored: a float32 table moves half the
+bytes); weights, blends and results are float64 either way.
 
 Edges
 -----
@@ -40,6 +42,7 @@ from tables._interp_kernels import BLOCK, _kernel, _kernel_serial, _locate_many
 from tables._order_kernels import cell_keys, counting_order, unpermute
 from tables.errors import GridError
 from tables.param import Axis
+from tables.precision import kept_dtype
 
 METHODS = ("nearest", "linear", "cubic")
 #: Largest number of dimensions handled by the compiled kernels.
@@ -141,15 +144,17 @@ def query_order(grid: GridArrays, values: NDArray, coords: NDArray) -> tuple[NDA
 
 def interpolate_flat(grid: GridArrays, values: NDArray, mask: NDArray | None, coords: NDArray,
                      method: str = "linear", out: NDArray | None = None) -> NDArray[np.float64]:
-    """Low-level entry: ``values`` (N_cells, C) C-contiguous float64, ``coords`` (M, D).
+    """Low-level entry: ``values`` (N_cells, C) C-contiguous float32 or float64, ``coords`` (M, D).
 
     ``mask`` is a flat uint8/bool array of N_cells (1 = valid) or None.  Writes ``out``
-    (M, C) if given.  ``method`` is ``"nearest"`` or ``"linear"``.  On a large table the
+    (M, C) float64 if given.  ``method`` is ``"nearest"`` or ``"linear"``.  On a large table the
     queries are visited in cell order (:func:`query_order`), their results gathered in
     visiting order and then put back in query order.
     """
     if method not in ("nearest", "linear"):
         raise GridError(f"method must be 'nearest' or 'linear' here; got {method!r}")
+    if values.dtype not in (np.float32, np.float64) or not values.flags.c_contiguous:
+        raise GridError(f"values must be C-contiguous float32 or float64; got {values.dtype}")
     coords = np.ascontiguousarray(coords, dtype=np.float64)
     if out is None:
         out = np.empty((coords.shape[0], values.shape[1]), dtype=np.float64)
@@ -181,6 +186,7 @@ def interpolate(axes: tuple[Axis, ...], values: ArrayLike, coords: ArrayLike, me
     ----------
     axes : tuple of Axis, length D
     values : array_like, shape ``grid_shape + (C,)`` or ``grid_shape``
+        float32 or float64 values are read as they are; other input is converted to float64.
     coords : array_like, shape (..., D)
         Grid coordinates (warped where an axis has a warp).
     method : {"nearest", "linear", "cubic"}
@@ -189,11 +195,12 @@ def interpolate(axes: tuple[Axis, ...], values: ArrayLike, coords: ArrayLike, me
 
     Returns
     -------
-    ndarray, shape ``coords.shape[:-1] + (C,)`` (or ``coords.shape[:-1]`` for scalar values)
+    ndarray of float64, shape ``coords.shape[:-1] + (C,)`` (or ``coords.shape[:-1]`` for scalar values)
         NaN where a query has no support (see the module docstring).
     """
     shape = tuple(a.size for a in axes)
-    vals = np.asarray(values, dtype=np.float64)
+    vals = np.asarray(values)
+    vals = vals.astype(kept_dtype(vals.dtype), copy=False)
     scalar = vals.shape == shape
     if scalar:
         vals = vals[..., None]
@@ -258,7 +265,7 @@ def interpolate_cubic(axes, values, rows, flat_mask) -> NDArray[np.float64]:
     if flat_mask is not None and not flat_mask.all():
         src = nearest_valid_index(flat_mask.reshape(shape))
         values = values.reshape(-1, values.shape[-1])[src].reshape(values.shape)
-    grids, padded = _pad_periodic(axes, values)
+    grids, padded = _pad_periodic(axes, np.asarray(values, dtype=np.float64))  # splines in float64
     q = np.array(rows, dtype=np.float64)
     for d, a in enumerate(axes):
         if a.period > 0.0:

@@ -3,16 +3,20 @@
 :class:`LazyGrid` stands in for the ``values`` ndarray of a :class:`tables.Table`: it
 reads whole axis-0 slabs (the chunk unit of ``docs/file-format.md``) on demand and keeps
 the most recently used ones in a byte-bounded LRU cache, so a table far larger than memory
-can be queried; only the slabs that bracket the queries are ever read.
+can be queried; only the slabs that bracket the queries are ever read.  Slabs come back in
+the dataset's precision (float32 or float64; other float datasets as float64) unless a
+``dtype`` is asked for.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+
+from tables.precision import kept_dtype, value_dtype
 
 
 class LazyGrid:
@@ -24,48 +28,55 @@ class LazyGrid:
         The ``values`` dataset (its file must stay open).
     cache_bytes : int
         Upper bound of the slab cache.
+    dtype : {None, float32, float64}
+        Precision of the slabs returned; None: the dataset's if float32 or float64, else float64.
     """
 
-    def __init__(self, dataset, cache_bytes: int = 512 << 20) -> None:
+    def __init__(self, dataset, cache_bytes: int = 512 << 20, dtype: Any = None) -> None:
         self.dataset = dataset
         self.shape = tuple(dataset.shape)
         self.ndim = len(self.shape)
-        self.dtype = np.dtype(np.float64)
-        self.slab_bytes = int(np.prod(self.shape[1:])) * 8
+        self.dtype = kept_dtype(dataset.dtype) if dtype is None else value_dtype(dtype)
+        self.cache_bytes = int(cache_bytes)
+        self.slab_bytes = int(np.prod(self.shape[1:])) * self.dtype.itemsize
         self.max_slabs = max(2, int(cache_bytes) // max(self.slab_bytes, 1))
         self._cache: OrderedDict[int, NDArray] = OrderedDict()
         self.slabs_read = 0
 
-    def _slab(self, i: int) -> NDArray[np.float64]:
+    def with_dtype(self, dtype: Any) -> "LazyGrid":
+        """A new lazy view of the same dataset returning ``dtype`` slabs (its own cache)."""
+        return LazyGrid(self.dataset, self.cache_bytes, dtype)
+
+    def _slab(self, i: int) -> NDArray[np.floating]:
         if i in self._cache:
             self._cache.move_to_end(i)
             return self._cache[i]
-        slab = np.ascontiguousarray(self.dataset[i], dtype=np.float64)
+        slab = np.ascontiguousarray(self.dataset[i], dtype=self.dtype)
         self.slabs_read += 1
         self._cache[i] = slab
         while len(self._cache) > self.max_slabs:
             self._cache.popitem(last=False)
         return slab
 
-    def read_slabs(self, indices: Sequence[int]) -> NDArray[np.float64]:
+    def read_slabs(self, indices: Sequence[int]) -> NDArray[np.floating]:
         """Stack of the axis-0 slabs ``indices``: shape ``(len(indices),) + shape[1:]``."""
         return np.stack([self._slab(int(i)) for i in indices])
 
-    def read_cells(self, flat: NDArray[np.int64]) -> NDArray[np.float64]:
+    def read_cells(self, flat: NDArray[np.int64]) -> NDArray[np.floating]:
         """Values (n, C) at flat cell indices of the grid."""
         per_slab = int(np.prod(self.shape[1:-1]))
-        out = np.empty((flat.size, self.shape[-1]))
+        out = np.empty((flat.size, self.shape[-1]), dtype=self.dtype)
         i0 = flat // per_slab
         for i in np.unique(i0):
             sel = i0 == i
             out[sel] = self._slab(int(i)).reshape(-1, self.shape[-1])[flat[sel] % per_slab]
         return out
 
-    def __getitem__(self, key) -> NDArray[np.float64]:
+    def __getitem__(self, key) -> NDArray[np.floating]:
         if isinstance(key, (int, np.integer)):
             return self._slab(int(key))
-        return np.asarray(self.dataset[key], dtype=np.float64)
+        return np.asarray(self.dataset[key], dtype=self.dtype)
 
     def __array__(self, dtype=None, copy=None) -> NDArray:
-        arr = np.asarray(self.dataset[...], dtype=np.float64)
+        arr = np.asarray(self.dataset[...], dtype=self.dtype)
         return arr if dtype is None else arr.astype(dtype)

@@ -5,7 +5,9 @@ conventions (f_r in 1/sr without the cosine, shape ``broadcast(wi, wo) + (C,)``,
 the horizon, never NaN) and any table can be the sample of the virtual instrument.
 
 Values may live in memory (an ndarray ``grid_shape + (C,)``) or in an HDF5 dataset read
-lazily slab by slab along axis 0 (:class:`tables.lazy.LazyGrid`).
+lazily slab by slab along axis 0 (:class:`tables.lazy.LazyGrid`), as float32 or float64
+(:mod:`tables.precision`: tables we build default to float32, tables read from a file keep
+its precision); queries always compute and return float64.
 """
 
 from __future__ import annotations
@@ -22,15 +24,24 @@ from tables.interpolate import (
     METHODS, interpolate_cubic, interpolate_flat, locate_axis, nearest_valid_index, pack_axes,
 )
 from tables.param import Parameterization
+from tables.precision import DEFAULT_DTYPE, kept_dtype, value_dtype
 
 
-def _as_values(values: Any, shape: tuple[int, ...]) -> Any:
-    """Validate values (ndarray or lazy grid) against the grid shape; returns float64 data."""
+def _as_values(values: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
+    """Validate values (ndarray or lazy grid) against the grid shape, stored as ``dtype``.
+
+    ``dtype=None`` keeps float32 and float64 input as it is (a table read from a file keeps
+    the file's precision) and stores anything else (lists, integers, float16) as float64;
+    otherwise ``dtype`` must be float32 or float64 (:func:`tables.precision.value_dtype`).
+    """
+    want = None if dtype is None else value_dtype(dtype)
     if hasattr(values, "read_slabs"):
         if tuple(values.shape[:-1]) != shape:
             raise GridError(f"values shape {values.shape} does not match grid shape {shape} + (C,)")
-        return values
-    arr = np.asarray(values, dtype=np.float64)
+        return values if want is None or values.dtype == want else values.with_dtype(want)
+    arr = np.asarray(values)
+    with np.errstate(over="ignore"):  # beyond float32's range -> inf, refused by the constructor
+        arr = arr.astype(kept_dtype(arr.dtype) if want is None else want, copy=False)
     if arr.shape == shape:
         arr = arr[..., None]
     if arr.shape[:-1] != shape or arr.shape[-1] < 1:
@@ -61,23 +72,37 @@ class Table(BRDF):
         One-sigma uncertainty of each value (same units).
     name : str
         Name of the table (its dataset group in a store).
+    dtype : {None, float32, float64}
+        Storage precision of ``values`` and ``uncertainty`` (:mod:`tables.precision`).
+        None keeps float32 and float64 input as given (so a table read from a file keeps
+        the file's precision) and stores other input as float64.  The builders
+        (:meth:`from_brdf`, :func:`tables.gridding.grid`, codec decodes) default to float32.
+        Queries compute and return float64 whatever the storage.
+
+    Raises
+    ------
+    GridError
+        Shapes that do not match the grid, non-finite valid values (also a float64 value
+        beyond float32's range stored as float32); :class:`tables.errors.PrecisionError`
+        for a ``dtype`` other than float32 or float64.
     """
 
     def __init__(self, param: Parameterization, values: ArrayLike, mask: ArrayLike | None = None, *,
                  method: str = "linear", wavelengths_nm=None, units: str = "1/sr",
                  provenance: Mapping[str, Any] | None = None, uncertainty: ArrayLike | None = None,
-                 name: str = "table") -> None:
+                 name: str = "table", dtype: Any = None) -> None:
         if not isinstance(param, Parameterization):
             raise GridError(f"param must be a Parameterization; got {type(param).__name__}")
         if method not in METHODS:
             raise GridError(f"unknown interpolation method {method!r}; allowed {METHODS}")
         self.param = param
-        self.values = _as_values(values, param.shape)
+        self.values = _as_values(values, param.shape, dtype)
         self.channels = int(self.values.shape[-1])
         self.mask = self._check_mask(mask)
         if isinstance(self.values, np.ndarray) and not np.all(np.isfinite(self.values[self.mask])):
-            raise GridError("values must be finite in every valid cell (mask the others)")
-        self.uncertainty = None if uncertainty is None else _as_values(uncertainty, param.shape)
+            hint = " (float32 holds at most 3.4e38: pass dtype=np.float64)" if self.dtype == np.float32 else ""
+            raise GridError(f"values must be finite in every valid cell (mask the others){hint}")
+        self.uncertainty = None if uncertainty is None else _as_values(uncertainty, param.shape, self.dtype)
         self.method = method
         self.wavelengths_nm = None if wavelengths_nm is None else tuple(float(w) for w in wavelengths_nm)
         if self.wavelengths_nm is not None and len(self.wavelengths_nm) != self.channels:
@@ -90,10 +115,18 @@ class Table(BRDF):
         self._grid = pack_axes(param.axes)
         self._fallback: NDArray[np.int64] | None = None
 
+    @property
+    def dtype(self) -> np.dtype:
+        """Storage precision of :attr:`values` (float32 or float64)."""
+        return np.dtype(self.values.dtype)
+
     @classmethod
-    def from_brdf(cls, brdf: BRDF, param: Parameterization, *, assume: tuple[str, ...] = (), **kw: Any) -> "Table":
+    def from_brdf(cls, brdf: BRDF, param: Parameterization, *, assume: tuple[str, ...] = (),
+                  dtype: Any = DEFAULT_DTYPE, **kw: Any) -> "Table":
         """Tabulate any BRDF at the nodes of ``param`` (cells whose node is below the horizon
-        are masked).  Keyword arguments go to the constructor.
+        are masked), stored as ``dtype`` (float32 by default, float64 on request; the model
+        is evaluated in float64 and rounded once).  Other keyword arguments go to the
+        constructor.
 
         A layout that folds by reciprocity or isotropy takes only a sample that declares it
         (``brdf.is_reciprocal``, ``brdf.is_isotropic``), or one named in ``assume``
@@ -104,7 +137,10 @@ class Table(BRDF):
         ------
         GridError
             The layout folds a symmetry the sample does not declare.
+        PrecisionError
+            ``dtype`` is not float32 or float64.
         """
+        dtype = value_dtype(dtype)
         for name, folds in (("reciprocal", param.reciprocal), ("isotropic", param.isotropic)):
             if folds and not getattr(brdf, f"is_{name}", False) and name not in assume:
                 raise GridError(f"{param.kind} folds by {name} symmetry, which {brdf!r:.80} does not declare "
@@ -115,7 +151,7 @@ class Table(BRDF):
         mask = (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)
         kw.setdefault("wavelengths_nm", getattr(brdf, "wavelengths_nm", None))
         kw.setdefault("provenance", {"source": repr(brdf)})
-        return cls(param, np.where(mask[..., None], values, 0.0), mask, **kw)
+        return cls(param, np.where(mask[..., None], values, 0.0), mask, dtype=dtype, **kw)
 
     def _check_mask(self, mask) -> NDArray[np.bool_]:
         shape = self.param.shape
@@ -151,7 +187,9 @@ class Table(BRDF):
 
     # ------------------------------------------------------------------ queries
     def lookup(self, coords: ArrayLike, method: str | None = None) -> NDArray[np.float64]:
-        """Interpolate at grid coordinates ``(..., D) -> (..., C)`` (no-support -> nearest valid)."""
+        """Interpolate at grid coordinates ``(..., D) -> (..., C)`` (no-support -> nearest valid).
+
+        The result is float64 whatever the storage precision :attr:`dtype`."""
         q = np.asarray(coords, dtype=np.float64)
         if q.ndim == 0 or q.shape[-1] != self.param.ndim:
             raise GridError(f"coordinates must have shape (..., {self.param.ndim}); got {q.shape}")

@@ -9,7 +9,10 @@ conventions) that also
   kinds, node positions, a few scalars) goes into attributes and is not counted, as the
   12-byte header is not counted in the MERL raw size;
 * stores itself with :meth:`to_hdf5` and is rebuilt by :func:`tables.codecs.load`;
-* :meth:`decode`\\ s to a :class:`tables.Table` on the same parameterization.
+* :meth:`decode`\\ s to a :class:`tables.Table` on the same parameterization, stored as
+  float32 unless ``dtype=np.float64`` is asked for (:mod:`tables.precision`; the lossless
+  codec keeps the precision of the table it encoded).  Evaluation goes through that
+  float32 table where a codec has no direct ``eval``.
 
 Shapes: ``values`` of a table are ``param.shape + (C,)``; query rows are ``(M, 3)``.
 """
@@ -28,6 +31,7 @@ from sim.brdf.base import BRDF
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.h5tables import read_param, write_param
 from tables.param import Parameterization
+from tables.precision import DEFAULT_DTYPE
 from tables.table import Table
 
 #: HDF5 filters of the lossless path (and of every payload dataset): shuffle + gzip.
@@ -161,8 +165,9 @@ class EncodedTable(BRDF):
         return len(buf.getvalue())
 
     # ------------------------------------------------------------------ queries
-    def decode(self) -> Table:
-        """The full table on :attr:`param` (a new :class:`tables.Table`)."""
+    def decode(self, dtype: Any = DEFAULT_DTYPE) -> Table:
+        """The full table on :attr:`param` (a new :class:`tables.Table`) stored as ``dtype``
+        (float32 or float64; anything else raises :class:`tables.errors.PrecisionError`)."""
         raise NotImplementedError
 
     def decoded(self) -> Table:
@@ -182,19 +187,23 @@ class EncodedTable(BRDF):
             out[up] = self.lookup_rows(self.param.coords(wi[up], wo[up]))
 
 
-def dense_values(table: Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """A table's values as an in-memory array ``param.shape + (C,)`` and its mask."""
+def dense_values(table: Table, dtype: Any = np.float64) -> tuple[NDArray[np.floating], NDArray[np.bool_]]:
+    """A table's values as an in-memory array ``param.shape + (C,)`` and its mask.
+
+    float64 by default (encoders compute in float64 whatever the table stores); with
+    ``dtype=None`` in the table's own precision (the lossless codec)."""
     if not isinstance(table, Table):
         raise CodecError(f"codecs encode a tables.Table; got {type(table).__name__}")
-    values = np.asarray(table.values[...], dtype=np.float64)
+    values = np.ascontiguousarray(table.values[...], dtype=table.dtype if dtype is None else dtype)
     return values, np.asarray(table.mask, dtype=bool)
 
 
 def table_like(table_or_param: Table | Parameterization, values: NDArray, mask: NDArray | None = None,
-               method: str = "linear", name: str = "decoded") -> Table:
-    """A new Table with ``values`` on the parameterization of ``table_or_param``."""
+               method: str = "linear", name: str = "decoded", dtype: Any = DEFAULT_DTYPE) -> Table:
+    """A new Table with ``values`` on the parameterization of ``table_or_param``, stored as
+    ``dtype`` (float32 by default; None keeps a float32 or float64 ``values`` as it is)."""
     param = table_or_param.param if isinstance(table_or_param, Table) else table_or_param
-    return Table(param, values, mask, method=method, name=name)
+    return Table(param, values, mask, method=method, name=name, dtype=dtype)
 
 
 def node_directions(param: Parameterization) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -53,6 +53,7 @@ from tables.codecs.errors import CodecError, CodecFormatError
 from tables.h5tables import read_param, write_param
 from tables.metrics import THETA_MAX, cosine_weighted_rel_rmse
 from tables.param import Parameterization
+from tables.precision import DEFAULT_DTYPE
 from tables.table import Table
 
 PRECISIONS = {"float16": np.float16, "float32": np.float32}
@@ -170,14 +171,15 @@ class FactoredBRDF(EncodedTable):
         fac = self.factors
         factored_rows(wi, wo, fac.rho_d, fac.tables[0], fac.tables[1], fac.tables[2], fac.tables[3], fac.warp, out)
 
-    def decode(self, param: Parameterization | None = None) -> Table:
-        """The model tabulated at the nodes of ``param`` (default: the grid it was encoded from)."""
+    def decode(self, param: Parameterization | None = None, dtype: Any = DEFAULT_DTYPE) -> Table:
+        """The model tabulated at the nodes of ``param`` (default: the grid it was encoded from),
+        stored as ``dtype`` (float32 unless float64 is asked for)."""
         param = param if param is not None else self.param
         if param is None:
             raise CodecError("fitted from a BRDF or readings: decode needs a parameterization")
         wi, wo = node_directions(param)
         values = self.eval(wi, wo).reshape(param.shape + (self.channels,))
-        return table_like(param, values, None, "linear", "factored")
+        return table_like(param, values, None, "linear", "factored", dtype)
 
 
 def _check_stored(where: str, stored: dict[str, NDArray], channels: int) -> None:

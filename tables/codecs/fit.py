@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import h5py
 import numpy as np
@@ -51,6 +51,7 @@ from sim.fresnel import Fresnel
 from tables.codecs.base import EncodedTable, dense_values, node_directions, read_array, table_like, write_array
 from tables.codecs.errors import CodecError, FitError
 from tables.codecs.threads import single_threaded
+from tables.precision import DEFAULT_DTYPE
 from tables.table import Table
 
 EPS = 1e-3
@@ -144,10 +145,10 @@ class FitTable(EncodedTable):
             up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
             out[up] += self._kd_over_pi
 
-    def decode(self) -> Table:
+    def decode(self, dtype: Any = DEFAULT_DTYPE) -> Table:
         wi, wo = node_directions(self.param)
         values = self.eval(wi, wo).reshape(self.param.shape + (self.channels,))
-        return table_like(self.param, values, None, self.method, f"fit-{self.model.name}")
+        return table_like(self.param, values, None, self.method, f"fit-{self.model.name}", dtype)
 
 
 @dataclass

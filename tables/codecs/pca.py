@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import io
-from typing import Sequence
+from typing import Any, Sequence
 
 import h5py
 import numpy as np
@@ -42,6 +42,7 @@ from tables.codecs.base import (
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.codecs.threads import single_threaded
 from tables.param import Parameterization
+from tables.precision import DEFAULT_DTYPE
 from tables.table import Table
 
 EPS = 1e-3
@@ -271,9 +272,9 @@ class PCATable(EncodedTable):
             raise CodecFormatError(group.name, f"PCA basis {path!r} not found in the file")
         self.basis = PCABasis.from_hdf5(group.file[path])
 
-    def decode(self) -> Table:
+    def decode(self, dtype: Any = DEFAULT_DTYPE) -> Table:
         values = self.basis.reconstruct(self._coef).reshape(self.param.shape + (self.channels,))
-        return table_like(self.param, values, None, self.method, f"pca-{self._coef.size}")
+        return table_like(self.param, values, None, self.method, f"pca-{self._coef.size}", dtype)
 
 
 def _values_on(table: BRDF, basis: PCABasis) -> NDArray[np.float64]:

@@ -2,7 +2,9 @@
 
 Each stores per-channel scalars plus an integer or float array (through shuffle + gzip) and
 claims a pointwise bound at every valid node, ``|f̂ - f| <= rel·f + abs`` (f >= 0, 1/sr),
-returned by :meth:`QuantizedTable.error_bound` and verified by the tests.  Linear
+returned by :meth:`QuantizedTable.error_bound` and verified by the tests.  The bound is that
+of the decoded table in the precision asked for: float16 codes and mantissas of up to 23
+bits are exact in float32, the log-u16 decode adds float32's rounding (2^-24) to ``rel``.  Linear
 interpolation is a convex combination of node values, so the same bound holds for every
 query between nodes.
 
@@ -27,6 +29,7 @@ query between nodes.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import h5py
 import numpy as np
@@ -36,6 +39,7 @@ from tables.codecs.base import (
     GZIP_LEVEL, EncodedTable, channel_scale, dense_values, read_array, read_mask, table_like, write_array, write_mask,
 )
 from tables.codecs.errors import CodecError
+from tables.precision import DEFAULT_DTYPE, round_bound
 from tables.table import Table
 
 U16_MAX = 65535
@@ -79,23 +83,30 @@ class QuantizedTable(EncodedTable):
     def mode(self) -> str:
         return str(self.params["mode"])
 
-    def decode(self) -> Table:
+    def decode(self, dtype: Any = DEFAULT_DTYPE) -> Table:
         values = DECODERS[self.mode](self._codes, self._scalars)
         values[~self._mask] = 0.0
-        return table_like(self.param, values, self._mask.copy(), self.method, f"quantized-{self.mode}")
+        return table_like(self.param, values, self._mask.copy(), self.method, f"quantized-{self.mode}", dtype)
 
-    def error_bound(self) -> tuple[float, float]:
-        """(rel, abs): |decoded - original| <= rel·original + abs at every valid node.
+    def error_bound(self, dtype: Any = DEFAULT_DTYPE) -> tuple[float, float]:
+        """(rel, abs): |decoded - original| <= rel·original + abs at every valid node of
+        the table :meth:`decode` gives in ``dtype`` (the one :meth:`eval` interpolates).
 
         ``abs`` is the largest over channels (1/sr).
         """
         s = self._scalars
         if self.mode == "log-u16":
             grow = math.expm1(0.5 * float(np.max(s[1])))
-            return grow + ROUNDING_SLACK, float(np.max(s[0])) * grow
-        if self.mode == "float16":
-            return 2.0 ** -11 + ROUNDING_SLACK, float(np.max(s[0])) * 2.0 ** -25
-        return 2.0 ** -(int(self.params["bits"]) + 1) + ROUNDING_SLACK, 0.0
+            rel, abs_ = grow + ROUNDING_SLACK, float(np.max(s[0])) * grow
+        elif self.mode == "float16":
+            return 2.0 ** -11 + ROUNDING_SLACK, float(np.max(s[0])) * 2.0 ** -25  # exact in float32
+        else:
+            bits = int(self.params["bits"])
+            rel, abs_ = 2.0 ** -(bits + 1) + ROUNDING_SLACK, 0.0
+            if bits <= 23:
+                return rel, abs_  # exact in float32
+        u = round_bound(dtype)  # |round(g) - g| <= u·g <= u·((1 + rel)·f + abs)
+        return rel + u * (1.0 + rel), abs_ * (1.0 + u)
 
 
 def _encode_log(values: NDArray, cmax: NDArray, scale: NDArray, eps: float,

@@ -80,7 +80,7 @@ def test_coarse_log_step_bound_and_compactness():
     table = case_table("mix")
     fine = encode(table, "quantized", mode="log-u16")
     coarse = encode(table, "quantized", mode="log-u16", step=1 / 16)
-    assert coarse.error_bound()[0] == pytest.approx(math.expm1(1 / 32), rel=1e-9)
+    assert coarse.error_bound(np.float64)[0] == pytest.approx(math.expm1(1 / 32), rel=1e-9)  # + 2^-24 in float32
     assert coarse.nbytes < 0.5 * fine.nbytes
     eighth = encode(table, "quantized", mode="log-u16", step=1 / 8)
     assert eighth._codes.dtype == np.uint8  # <= 255 codes: one byte each

@@ -82,7 +82,7 @@ def test_no_support_is_masked_and_isotropy_fills_azimuths():
     iso = grid(s, p, reciprocal=False, bandwidth=0.08)
     assert np.all(iso.mask[:2, :, :2])  # θ < 30°: every φi cell is supported through isotropy
     assert not np.any(iso.mask[5, :, 5])  # θi = θo = 82.5°: far from every sample, masked
-    np.testing.assert_allclose(iso.values[iso.mask], 0.4 / math.pi, rtol=1e-9)
+    np.testing.assert_allclose(iso.values[iso.mask], 0.4 / math.pi, rtol=1e-7)  # stored as float32
     aniso = grid(s, p, reciprocal=False, isotropic=False, bandwidth=0.08)
     assert aniso.mask.sum() < iso.mask.sum()
 

@@ -208,11 +208,12 @@ def test_lazy_table_equals_eager_and_reads_only_needed_slabs(tmp_path, gold_tabl
         assert lazy.is_lazy
         assert lazy.provenance["campaign_spec"] == {"sample": {"model": "microfacet"}}
         assert lazy.provenance["seed"] == 11 and lazy.provenance["model"] == "ggx gold"
+        # a float32 table: lazy (two-slab sub-grid) and eager blends agree to float32 rounding
         for method in ("linear", "nearest"):
             np.testing.assert_allclose(lazy.with_method(method).eval(wi, wo),
-                                       gold_table.with_method(method).eval(wi, wo), rtol=1e-13, atol=1e-15)
+                                       gold_table.with_method(method).eval(wi, wo), rtol=1e-6, atol=1e-15)
         assert 0 < lazy.values.slabs_read < 30  # θh stays small for these pairs
-        np.testing.assert_allclose(lazy.slice(theta_h=0.5), gold_table.slice(theta_h=0.5), rtol=1e-13)
+        np.testing.assert_allclose(lazy.slice(theta_h=0.5), gold_table.slice(theta_h=0.5), rtol=1e-6)
 
 
 def test_spherical4_round_trip_and_chunks(tmp_path):

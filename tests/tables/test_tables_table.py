@@ -42,9 +42,11 @@ def test_node_directions_map_back_to_their_coordinates(param):
 def test_lambertian_table_is_exact_and_albedo_matches():
     lam = Lambertian([0.2, 0.5, 0.8])
     for param in (halfdiff3(10, 10, 20), spherical4(8, 16, 8, 16)):
-        t = Table.from_brdf(lam, param)
+        t = Table.from_brdf(lam, param, dtype=np.float64)
         wi, wo = _random_pairs(np.random.default_rng(0), 500)
         np.testing.assert_allclose(t.eval(wi, wo), lam.eval(wi, wo), rtol=1e-12)
+        t32 = Table.from_brdf(lam, param)  # the default, float32: exact to its rounding
+        np.testing.assert_allclose(t32.eval(wi, wo), lam.eval(wi, wo), rtol=3e-7)  # a few float32 ulps
         np.testing.assert_allclose(t.albedo(np.array([0.0, 0.0, 1.0])), [0.2, 0.5, 0.8], rtol=1e-3)
 
 
@@ -149,4 +151,4 @@ def test_one_direction_against_many_on_tables_and_encoded_tables():
     for brdf in (table, encode(table, "lossless")):
         f = brdf.eval(np.array([0.0, 0.0, 1.0]), wo)
         assert f.shape == (3, 1)
-        np.testing.assert_allclose(f, 0.4 / np.pi, rtol=1e-12)
+        np.testing.assert_allclose(f, 0.4 / np.pi, rtol=3e-7)  # a float32 table: a few ulps
