@@ -14,7 +14,8 @@ For each material (``/work/shared/data/measured/rgl/*.bsdf``, read with
   non-reciprocity) and the fit's largest residual region;
 * the representations: the factored codec (:mod:`tables.codecs.factored`) at several node
   counts, lobe counts and precisions, fitted to the material directly (scattered samples,
-  no grid), and the grid codecs of :mod:`tables.codecs` on ``Table.from_brdf(material,
+  no grid), the residual codec (:mod:`tables.codecs.residual`: the 2-lobe factored fit
+  times an int8 log-ratio table on a coarse unfolded half/difference grid), and the grid codecs of :mod:`tables.codecs` on ``Table.from_brdf(material,
   layout_for(material, ...))`` tables (quantized log-u16, low-rank, the GGX fit);
 * the anchors: Bagher et al. 2016, ~3.2 KB per MERL material (90 float32 nodes x 3 factors
   x 3 channels); Ngan et al. 2005, analytic fits of a few dozen bytes.
@@ -42,6 +43,7 @@ from tables import Table
 from tables.param import layout_for
 from tables.codecs import encode
 from tables.codecs.factored import factored_from_brdf
+from tables.codecs.residual import residual_from_brdf
 from tables.codecs.threads import single_threaded
 from tables.formats.rgl import read_rgl
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
@@ -70,6 +72,14 @@ GRIDS = [
     ("fit ggx 45x45x2·45", (45, 45, 45), "fit", {"model": "ggx"}),
 ]
 QUICK_GRIDS = {"quantized log-u16 16x16x2·16", "lowrank r4 45x45x2·45", "fit ggx 45x45x2·45"}
+#: Residual codec (:mod:`tables.codecs.residual`): the 2-lobe factored fit times a log-ratio
+#: table of int8 codes (step 1/32 nat) on ``layout_for(material, *shape)``: (label, shape).
+RESIDUAL_BASE = "factored 90/32 2 lobes f16"
+RESIDUALS = [
+    ("residual 16x16x2·16 int8", (16, 16, 16)),
+    ("residual 24x24x2·24 int8", (24, 24, 24)),
+    ("residual 32x32x2·32 int8", (32, 32, 32)),
+]
 ANCHORS = [("Bagher et al. 2016 (MERL)", 3200), ("Ngan et al. 2005 analytic fits", 56)]
 TARGET_BYTES, TARGET_ERROR, ANY_BYTES, ANY_ERROR = 3200, 0.05, 32 * 1024, 0.02
 
@@ -88,8 +98,23 @@ def factored_rows(material, pairs, sym, configs, samples) -> list[dict]:
         err_sym = cosine_weighted_rel_rmse(sym, enc.eval(pairs[0], pairs[1]), pairs[0][:, 2])
         worst = max((k for k in enc.residual if k != "all"), key=lambda k: enc.residual[k])
         rows.append({"label": label, "family": "factored", "bytes": enc.nbytes, "error": measure(material, enc, pairs),
-                     "error_sym": err_sym, "wall_s": wall,
+                     "error_sym": err_sym, "wall_s": wall, "model": enc,
                      "note": f"vs sym {err_sym:6.2%}; worst region {worst} {enc.residual[worst]:.1%}"})
+    return rows
+
+
+def residual_rows(material, pairs, base_rows: list[dict], configs) -> list[dict]:
+    """The residual codec on the base fitted by ``RESIDUAL_BASE`` (its fit time not counted again)."""
+    base = next((r["model"] for r in base_rows if r["label"] == RESIDUAL_BASE), None)
+    if base is None:
+        return []
+    rows = []
+    for label, shape in configs:
+        start = time.perf_counter()
+        enc = residual_from_brdf(material, shape, base=base)
+        rows.append({"label": label, "family": "residual", "bytes": enc.nbytes, "error": measure(material, enc, pairs),
+                     "wall_s": time.perf_counter() - start,
+                     "note": f"base {base.nbytes:,} B + codes; {enc.params['clipped']} codes clipped"})
     return rows
 
 
@@ -165,7 +190,7 @@ def plot(results: dict[str, tuple[float, list[dict]]], path: pathlib.Path) -> No
     cols = min(4, n)
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4.2 * cols, 3.6 * ((n + cols - 1) // cols)),
                              squeeze=False)
-    markers = {"factored": "o", "quantized": "s", "lowrank": "^", "fit": "D"}
+    markers = {"factored": "o", "residual": "P", "quantized": "s", "lowrank": "^", "fit": "D"}
     for ax, (name, (bound, rows)) in zip(axes.flat, results.items()):
         for family, marker in markers.items():
             pts = [r for r in rows if r["family"] == family]
@@ -229,7 +254,8 @@ def main() -> None:
             sym = 0.5 * (f + material.eval(wo, wi))
             bound = cosine_weighted_rel_rmse(f, sym, wi[:, 2])
             pairs = (wi, wo, f)
-            rows = factored_rows(material, pairs, sym, fac, args.samples) + grid_rows(material, pairs, grids)
+            rows = factored_rows(material, pairs, sym, fac, args.samples)
+            rows += residual_rows(material, pairs, rows, RESIDUALS) + grid_rows(material, pairs, grids)
             results[path.stem] = (bound, rows)
             print_material(path.stem, bound, rows)
     summarize(results)
