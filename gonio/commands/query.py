@@ -1,7 +1,9 @@
 """``gonio query FILE --wi-deg θ,φ --wo-deg θ,φ``: evaluate a stored table at one direction pair.
 
 Angles are degrees: θ from the normal, φ the azimuth from the tangent x toward y.  Prints
-f_r (1/sr, no cosine factor) per channel.
+f_r (1/sr, no cosine factor) per channel, then how far the nearest measured node is
+(:func:`tables.support.support`) and whether the interpolation used measured nodes only: a
+table answers everywhere, and an answer far from its measured cells is a guess.
 """
 
 from __future__ import annotations
@@ -85,4 +87,17 @@ def run(args: argparse.Namespace) -> int:
     for key, v in zip(names, values):
         label = f"{key:g} nm" if isinstance(key, float) else f"channel {key}"
         print(f"{label}: {v:.6g} 1/sr")
+    print_support(table, wi, wo)
     return 0
+
+
+def print_support(table, wi, wo) -> None:
+    """The nearest measured node's distance and whether only measured nodes were blended."""
+    from tables import Table
+    from tables.support import support
+
+    if not isinstance(table, Table):
+        return  # encoded and warped tables have no measured-cell mask
+    s = support(table, wi, wo)
+    used = "measured nodes only" if bool(s.measured) else "filled (unmeasured) nodes too"
+    print(f"nearest measured node: {float(s.distance_deg):.3g}° away; interpolated from {used}")

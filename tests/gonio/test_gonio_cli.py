@@ -60,7 +60,9 @@ def test_run_info_query_export_on_an_example(tmp_path, capsys):
     info = capsys.readouterr().out
     assert "spherical4" in info and "readings" in info
     assert main(["query", str(h5), "--wi-deg", "33.75,0", "--wo-deg", "33.75,180"]) == 0
-    value = float(capsys.readouterr().out.split(":")[1].split()[0])
+    out = capsys.readouterr().out
+    value = float(out.split(":")[1].split()[0])
+    assert "nearest measured node:" in out and "interpolated from" in out
     from gonio.campaign_file import load_campaign
     from sim.geometry import spherical_to_cartesian
 
