@@ -10,6 +10,9 @@ other cases :func:`tables.interpolate.query_order` first sorts the queries of a 
 by cell bucket (:mod:`tables._order_kernels`); the kernel runs on them in that order and
 :func:`tables._order_kernels.unpermute` puts each result back in its row.
 
+Values are float32 or float64 (each dtype compiles once, into the same cache file); the
+results are float64.  The RGB blend of :func:`_blend_rgb` runs in the values' precision.
+
 Speed notes (one thread, measured; figures in the README):
 
 * The locate loop of a uniform axis is branch-free and vectorizes; rows outside its interior
@@ -191,10 +194,10 @@ def _blend_rgb(start, n_rows, v, bases, delta, tt, tw, o):
 
     ``v`` may be float32 or float64 (a node's 3 channels span 12 or 24 bytes).  The blend
     runs in the precision of ``v``: each row's weights 1 - t and t go through the scratch
-    ``tw`` (2, D) of v's dtype, which rounds them once.  On a
-    float32 table that saves converting the 24 or 48 corner values of every query to
-    float64 (measured: 13 % of the time on a cache-resident table), at a cost of a few
-    float32 roundings (relative error ~1e-7, the table's own precision)."""
+    ``tw`` (2, D) of v's dtype, which rounds them once.  On a float32 table that saves
+    converting the 24 or 48 corner values of every query to float64 (measured: 13 % of the
+    time on a cache-resident table), at a cost of a few float32 roundings (~2e-7 relative,
+    the table's own precision).  On a float64 table it is the float64 blend it always was."""
     ndim = delta.shape[0]
     address, row_bytes = v.ctypes.data, 3 * v.itemsize
     for j in range(n_rows):
@@ -263,8 +266,12 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
                 o[r + c] = math.nan
             continue
         if nearest:
+            src = base * channels
+            if channels == 3:  # unrolled: one conversion each on a float32 table, no loop
+                o[_u(r)], o[_u(r + 1)], o[_u(r + 2)] = v[_u(src)], v[_u(src + 1)], v[_u(src + 2)]
+                continue
             for c in range(channels):
-                o[_u(r + c)] = v[_u(base * channels + c)]
+                o[_u(r + c)] = v[_u(src + c)]
             continue
         cw[0] = 1.0
         ci[0] = base

@@ -2,8 +2,11 @@
 
 Shapes: ``values`` is ``grid_shape + (C,)``; queries are grid coordinates ``(..., D)``;
 results are ``(..., C)``.  Nodes may be non-uniform (binary search) or uniform (O(1) index).
-Values may be float32 or float64 (read as they are stored: a float32 table moves half the
-bytes); weights, blends and results are float64 either way.
+Values may be float32 or float64, read as they are stored (a float32 table moves half the
+bytes).  Results are float64 either way.  Weights and blends are float64, except the common
+case of 3 channels, linear, 3 or 4 axes and no mask, which blends in the values' precision
+(:mod:`tables._interp_kernels`): on a float32 table it agrees with the float64 blend of the
+same values to a few float32 ulps (~2e-7 relative).
 
 Edges
 -----
@@ -21,8 +24,8 @@ support**: these functions return NaN there, and :class:`tables.Table` replaces 
 value of the nearest valid cell (Euclidean distance in index space), never by a silent 0.
 
 Queries with a NaN coordinate, or ±inf on a periodic axis, give NaN.  With all cells valid
-and in-range queries the linear result equals ``scipy.interpolate.RegularGridInterpolator``
-(``method="linear"``) to rounding.
+and in-range queries the linear result on float64 values equals
+``scipy.interpolate.RegularGridInterpolator`` (``method="linear"``) to rounding.
 
 *Cubic* goes through scipy's ``RegularGridInterpolator(method="cubic")`` on a grid padded
 by three wrapped nodes on each side of every periodic axis; masked cells take their
