@@ -6,10 +6,14 @@ Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
    (halfdiff3, the MERL layout) and a 45x90x45x90x3 (spherical4) table: ours (numba kernel,
    nearest and linear) against ``scipy.interpolate.RegularGridInterpolator`` on the same
    nodes and points, and the ratio; ours linear again with 5 % of the cells masked.  Ours
-   runs on one thread (``--threads``) unless asked.
-   Also the full ``Table.eval`` pipeline from directions (half/diff mapping included).
+   runs on one thread (``--threads``) unless asked.  Then the same table stored as float32
+   beside float64 (float32 is the float64 values rounded): nearest, linear and masked linear
+   Mq/s side by side, the bytes each holds and the float32/float64 ratios.
+   Also the full ``Table.eval`` pipeline from directions (half/diff mapping included), for
+   both precisions.
 2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
-   GGX gold BRDF (smooth data, as measured tables are), and the compression ratio.
+   GGX gold BRDF (smooth data, as measured tables are; float32, as ``Table.from_brdf``
+   builds it), and the compression ratio.
 
 Query throughput is measured in CPU time of the one thread (robust on a shared machine), best
 of 5 runs for ours and of 3 for RGI; store figures are wall time.  Ratios within one run are
@@ -20,6 +24,7 @@ the most robust figure: on these shared machines RGI itself has measured anywher
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import tempfile
 import time
@@ -53,19 +58,24 @@ def random_queries(param, n: int, rng) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([rng.uniform(a.nodes[0], a.nodes[-1], n) for a in param.axes]))
 
 
+def _ours(grid, flat, mask, q, method: str, threads: int) -> float:
+    """Mq/s of :func:`interpolate_flat` on ``threads`` threads (CPU time, best of 5)."""
+    out = np.empty((q.shape[0], flat.shape[1]))
+    prev = set_threads(threads)
+    try:
+        interpolate_flat(grid, flat, mask, q[:1000], method)  # compile / warm up
+        return q.shape[0] / best_of(lambda: interpolate_flat(grid, flat, mask, q, method, out), repeat=5) / 1e6
+    finally:
+        set_threads(prev)
+
+
 def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
     values = rng.random(param.shape + (3,))
     flat = np.ascontiguousarray(values.reshape(-1, 3))
     grid = pack_axes(param.axes)
     q = random_queries(param, n, rng)
-    out = np.empty((n, 3))
     print(f"\n{label}: table {'x'.join(map(str, values.shape))} ({values.nbytes / 2**20:.0f} MiB), {n:.0e} queries")
-    prev = set_threads(threads)
-    ours = {}
-    for method in ("nearest", "linear"):
-        interpolate_flat(grid, flat, None, q[:1000], method)  # compile / warm up
-        ours[method] = n / best_of(lambda: interpolate_flat(grid, flat, None, q, method, out), repeat=5) / 1e6
-    set_threads(prev)
+    ours = {method: _ours(grid, flat, None, q, method, threads) for method in ("nearest", "linear")}
     rgi = {}
     for method in ("nearest", "linear"):
         interp = RegularGridInterpolator([a.nodes for a in param.axes], values, method=method)
@@ -78,26 +88,60 @@ def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
         print(f"  {method:8s} ours {ours[method]:7.2f} Mq/s ({threads} thread, CPU time)   "
               f"scipy RGI {rgi[method]:6.3f} Mq/s   ratio {ours[method] / rgi[method]:6.1f}x")
     blind = rng.random(flat.shape[0]) > 0.05  # a measured table: 5 % of cells blind
-    prev = set_threads(threads)
-    interpolate_flat(grid, flat, blind, q[:1000], "linear")
-    masked = n / best_of(lambda: interpolate_flat(grid, flat, blind, q, "linear", out), repeat=5) / 1e6
-    set_threads(prev)
+    masked = _ours(grid, flat, blind, q, "linear", threads)
     print(f"  linear with 5 % of cells masked: ours {masked:7.2f} Mq/s ({threads} thread, CPU time)")
-    table = tables.Table(param, values)
-    wi, wo = param.directions(q[: n // 4])
-    ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
-    wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
-    table.eval(wi[:100], wo[:100])
-    t = best_of(lambda: table.eval(wi, wo), repeat=2, clock=time.perf_counter)
-    print(f"  Table.eval from directions (linear, half/diff mapping included, all threads): "
-          f"{wi.shape[0] / t / 1e6:.2f} Mq/s")
+    bench_precision(grid, flat, blind, q, threads)
+    for dtype in (np.float64, np.float32):
+        table = tables.Table(param, values, dtype=dtype)
+        wi, wo = param.directions(q[: n // 4])
+        ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+        wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
+        table.eval(wi[:100], wo[:100])
+        t = best_of(lambda: table.eval(wi, wo), repeat=2, clock=time.perf_counter)
+        print(f"  Table.eval from directions ({np.dtype(dtype).name}, linear, half/diff mapping included, "
+              f"all threads): {wi.shape[0] / t / 1e6:.2f} Mq/s")
+
+
+def bench_precision(grid, flat, blind, q, threads: int, repeat: int = 7) -> None:
+    """float32 against float64 storage of the same table (float32 is the float64 values
+    rounded): Mq/s of nearest, linear and masked linear, and the bytes each table holds.
+
+    The two precisions are timed alternately, run by run (best of ``repeat`` each), so that a
+    change in the machine's load between them does not pass for a difference.
+    """
+    print(f"  precision  values MiB   nearest Mq/s   linear Mq/s   linear, 5 % masked   ({threads} thread, CPU time)")
+    tables_ = {dt: np.ascontiguousarray(flat, dtype=dt) for dt in (np.float64, np.float32)}
+    cases = (("nearest", None), ("linear", None), ("linear", blind))
+    out = np.empty((q.shape[0], flat.shape[1]))
+    best = {dt: [math.inf] * len(cases) for dt in tables_}
+    prev = set_threads(threads)
+    try:
+        for k, (method, mask) in enumerate(cases):
+            for vals in tables_.values():
+                interpolate_flat(grid, vals, mask, q[:1000], method)  # compile / warm up
+            for _ in range(repeat):
+                for dt, vals in tables_.items():
+                    t0 = time.process_time()
+                    interpolate_flat(grid, vals, mask, q, method, out)
+                    best[dt][k] = min(best[dt][k], time.process_time() - t0)
+    finally:
+        set_threads(prev)
+    rates = {dt: [q.shape[0] / t / 1e6 for t in best[dt]] for dt in tables_}
+    for dt, vals in tables_.items():
+        nearest, linear, masked = rates[dt]
+        print(f"  {np.dtype(dt).name:9s} {vals.nbytes / 2**20:9.1f}   {nearest:12.2f}   {linear:11.2f}   {masked:18.2f}")
+    ratio = [a / b for a, b in zip(rates[np.float32], rates[np.float64])]
+    memory = tables_[np.float32].nbytes / tables_[np.float64].nbytes
+    print(f"  float32 / float64: memory {memory:.2f}, nearest {ratio[0]:.2f}x, linear {ratio[1]:.2f}x, "
+          f"masked {ratio[2]:.2f}x")
 
 
 def bench_filters(rng) -> None:
     gold = Microfacet(Distribution("ggx", 0.3, 0.3), Fresnel.metal("Au"))
     table = tables.Table.from_brdf(gold, tables.halfdiff3())
     raw = table.values.nbytes
-    print(f"\nstore: {'x'.join(map(str, table.values.shape))} GGX gold table, {raw / 2**20:.1f} MiB raw float64")
+    print(f"\nstore: {'x'.join(map(str, table.values.shape))} GGX gold table (Table.from_brdf), "
+          f"{raw / 2**20:.1f} MiB raw {table.dtype.name}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in sorted(tables.FILTERS):
             path = os.path.join(tmp, f"{name}.h5")
