@@ -11,7 +11,8 @@ uncompressed table itself (codec ``none``).  Each point records
   points of one acquisition), ``encode_wall_s``, and ``query_wall_s`` for ``queries_timed``
   random queries with ``query_s_per_1e6`` its extrapolation to 10^6 queries (exact when
   ``queries_timed`` is 10^6, as in the full preset);
-* ``bytes``: stored payload (``EncodedTable.nbytes``; raw float64 values for ``none``);
+* ``bytes``: stored payload (``EncodedTable.nbytes``; for ``none`` the raw values in the
+  gridded table's precision, float32 by default: :mod:`tables.precision`);
 * every metric of :func:`tables.metrics.compare` against the ground-truth sample (over the
   whole θ < 80° caps), and ``scene_cos_rel_rmse``, the same error at the direction pairs
   the ``scene`` plan's scene asks for (the error a scene-driven campaign is judged by).

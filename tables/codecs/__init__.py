@@ -4,12 +4,14 @@ One interface: ``encode(table, codec, **params)`` returns an :class:`EncodedTabl
 is a BRDF (``eval(wi, wo)``), reports its exact stored size (``nbytes``), stores itself in
 HDF5 (``to_hdf5(group)``, read back with :func:`load`) and ``decode()``\\ s to a Table.
 :func:`encode` times the encoding, including one pass through the HDF5 filters that
-measures ``nbytes``, into ``encoded.encode_seconds`` (wall seconds).
+measures ``nbytes``, into ``encoded.encode_seconds`` (wall seconds).  ``decode()`` stores
+float32 unless ``dtype=np.float64`` is asked for; the lossless codec keeps the precision of
+the table it encoded (:mod:`tables.precision`).
 
 =============  ==================================================  ===========================
 codec          what is stored                                      claimed error
 =============  ==================================================  ===========================
-``lossless``   float64 values, shuffle + gzip                      none (bit-exact)
+``lossless``   values (the table's float32/64), shuffle + gzip     none (bit-exact)
 ``quantized``  log-u16 / float16 / rounded-mantissa codes          ``error_bound()`` pointwise
 ``lowrank``    rank-r SVD factors of ln(f + ε)                     ``log_bound()`` RMS (nats)
 ``pca``        k coefficients on a shared Nielsen 2015 basis       none claimed (measured)

@@ -100,8 +100,9 @@ def test_isotropic_ggx_conductor_error_within_noise_and_resolution(ggx_run):
     # the table holds exactly these readings at its nodes, and the summary's error is theirs
     table = tables.open(campaign.output)["measured"]
     assert summary.valid_cells == summary.readings - summary.blind.get("refused", 0)
-    assert np.allclose(table.eval(wi, wo), meas["value"], rtol=1e-9, atol=0)
-    assert summary.error == pytest.approx(cosine_weighted_rel_rmse(f, meas["value"], wi[:, 2]), rel=1e-6)
+    assert np.allclose(table.eval(wi, wo), meas["value"], rtol=1e-7, atol=0)  # stored as float32
+    # (the summary's error is of the float32 table: its rounding moves it by at most 2^-24)
+    assert summary.error == pytest.approx(cosine_weighted_rel_rmse(f, meas["value"], wi[:, 2]), rel=1e-6, abs=1e-7)
 
 
 def _reference(campaign):
