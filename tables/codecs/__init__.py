@@ -17,6 +17,7 @@ codec          what is stored                                      claimed error
 ``pca``        k coefficients on a shared Nielsen 2015 basis       none claimed (measured)
 ``fit``        GGX / Cook-Torrance / Lafortune parameters          none claimed (measured)
 ``factored``   1-D D, F, G, G' tables per lobe (Bagher et al. 2016)  residual by region (fit)
+``residual``   factored base x int8 log-ratio table (coarse grid)  none claimed (measured)
 =============  ==================================================  ===========================
 """
 
@@ -35,15 +36,16 @@ from tables.codecs.lossless import LosslessTable, encode_lossless
 from tables.codecs.lowrank import LowRankTable, encode_lowrank
 from tables.codecs.pca import PCABasis, PCATable, build_basis, encode_pca, training_brdfs
 from tables.codecs.quantize import QuantizedTable, encode_quantized
+from tables.codecs.residual import ResidualBRDF, encode_residual, residual_from_brdf
 
 #: Encoder of each codec name.
 ENCODERS: dict[str, Callable[..., EncodedTable]] = {
     "lossless": encode_lossless, "quantized": encode_quantized, "lowrank": encode_lowrank,
-    "pca": encode_pca, "fit": encode_fit, "factored": encode_factored,
+    "pca": encode_pca, "fit": encode_fit, "factored": encode_factored, "residual": encode_residual,
 }
 #: Encoded-table class of each codec name (what :func:`load` dispatches on).
 CLASSES: dict[str, type[EncodedTable]] = {
-    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable, FactoredBRDF)
+    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable, FactoredBRDF, ResidualBRDF)
 }
 
 
@@ -77,5 +79,5 @@ __all__ = [
     "LosslessTable", "QuantizedTable", "LowRankTable", "PCATable", "PCABasis", "FitTable",
     "encode_lossless", "encode_quantized", "encode_lowrank", "encode_pca", "encode_fit",
     "build_basis", "training_brdfs", "FactoredBRDF", "encode_factored", "factored_from_brdf",
-    "factored_from_readings",
+    "factored_from_readings", "ResidualBRDF", "encode_residual", "residual_from_brdf",
 ]
