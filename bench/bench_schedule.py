@@ -1,7 +1,7 @@
 """Benchmark: motion time of scheduled tours against plan order, serpentine and the MST bound.
 
 On N random poses (θ uniform in [0, 90°], φ in [0, 360°], seeded) of the default instrument
-(25 °/s, 60 °/s², 0.1 s settling per axis; :class:`gonio.motion.MotionModel`), prints the
+(25 °/s, 60 °/s², 0.1 s settling per axis; :class:`gonio.schedule.motion.MotionModel`), prints the
 motion time of the plan order, the serpentine baseline and the optimized tour (nearest
 neighbour + 2-opt/Or-opt) from the home pose, the minimum-spanning-tree lower bound under
 the same metric, and the wall time of each step.  ``--compensate-backlash`` uses the
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from gonio.motion import MotionModel
+from gonio.schedule.motion import MotionModel
 from gonio.schedule import lower_bound, optimize, serpentine
 
 

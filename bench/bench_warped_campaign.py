@@ -6,7 +6,7 @@ embedded mock on its ptys with the default (noisy, blind-coned) instrument: the 
 with a ``resolution``² unit square each.  The error is the campaign's own: the
 cosine-weighted relative RMSE of the stored WarpedTable against the sample's ``eval`` at
 2^15 direction pairs uniform over θ < 80°, drawn independently of the warp
-(:data:`gonio.warped_finish.ERROR_PAIRS`).  Samples: gold GGX α = 0.05 and 0.3 (sample spec),
+(:data:`gonio.campaign.warped_finish.ERROR_PAIRS`).  Samples: gold GGX α = 0.05 and 0.3 (sample spec),
 and the RGL-EPFL material ``cc_ibiza_sunset_rgb`` (its file's ``eval`` is the truth; it is not
 reciprocal and nothing here assumes it).  Instrument hours are the mock's clock (moves,
 settling, integration), not wall time, which is printed beside.
@@ -22,7 +22,7 @@ import tempfile
 import time
 
 from gonio.campaign import run_campaign
-from gonio.campaign_file import check_campaign
+from gonio.campaign.file import check_campaign
 
 RGL = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "measured" / "rgl"
 SAMPLES = {

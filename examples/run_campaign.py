@@ -17,7 +17,7 @@ import numpy as np
 
 import tables
 from gonio.campaign import run_campaign
-from gonio.campaign_file import check_campaign
+from gonio.campaign.file import check_campaign
 from gonio.errors import GonioError
 from sim.geometry import spherical_to_cartesian
 

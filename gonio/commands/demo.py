@@ -40,8 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def demo_campaign(out: str | pathlib.Path, size: int = 8, seed: int = 0):
-    """The demo as a checked :class:`~gonio.campaign_file.Campaign` writing into ``out``."""
-    from gonio.campaign_file import check_campaign
+    """The demo as a checked :class:`~gonio.campaign.file.Campaign` writing into ``out``."""
+    from gonio.campaign.file import check_campaign
 
     doc = {**DEMO, "seed": seed, "plan": {**DEMO["plan"], "n_theta_h": size, "n_theta_d": size, "n_phi_d": size}}
     return check_campaign(doc, pathlib.Path(out) / "demo.toml")

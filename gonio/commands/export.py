@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from gonio.commands.query import normalized_direction, parse_direction, pick_table
     from tables import exr
 
-    from gonio.campaign_summary import preview_note
+    from gonio.campaign.summary import preview_note
 
     check_out(args.out)
     if args.wi_deg is not None and args.kind != "hemisphere":

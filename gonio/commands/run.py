@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gonio.campaign import run_campaign
-    from gonio.campaign_file import load_campaign
+    from gonio.campaign.file import load_campaign
 
     campaign = load_campaign(args.campaign)  # CampaignFileError (a UsageError): exit 2
     if args.check:

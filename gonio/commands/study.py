@@ -7,7 +7,7 @@ codec and interpolation method for one sample and writes ``study.csv``, ``study.
 SAMPLE is a preset (gold-ggx, lambertian, alum-bronze, clear-coat or any Lafortune preset name), the
 name of an RGL material in shared/data/measured/rgl (e.g. colodur_napoli_4f_rgb), a .bsdf
 file, or a TOML file with a [sample] table.  SPEC.toml holds study keys (top level or in a
-[study] table; see gonio.study_spec); command-line options override it.  --small (the
+[study] table; see gonio.study.spec); command-line options override it.  --small (the
 default preset) runs in well under 2 minutes; --full is the README study.
 
 Exit status: 0 done, 1 failure while running, 2 bad spec (the message names the key).
@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _toml(path: str, what: str) -> dict[str, Any]:
-    from gonio.study_spec import StudyError
+    from gonio.study.spec import StudyError
 
     try:
         with open(path, "rb") as fh:

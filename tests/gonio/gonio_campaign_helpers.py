@@ -14,7 +14,7 @@ import threading
 import numpy as np
 import pytest
 
-from gonio.campaign_file import Campaign, check_campaign
+from gonio.campaign.file import Campaign, check_campaign
 from gonio.poses import directions
 from sim.instrument import InstrumentConfig
 

@@ -12,8 +12,8 @@ import pytest
 
 import tables
 from gonio.campaign import run_campaign
-from gonio.campaign_plan import calibrated_rows, calibration_groups
-from gonio.motion import MotionModel
+from gonio.campaign.plan import calibrated_rows, calibration_groups
+from gonio.schedule.motion import MotionModel
 from gonio.plans import Symmetry, cover, expected_count
 from gonio.poses import directions, pose_distance
 from gonio.scene import parse_scene
@@ -116,7 +116,7 @@ def test_instrument_time_is_modelled_move_settle_and_integration(ggx_run):
     """Summary instrument time = Σ modelled moves + settling + integrations between readings.
 
     Between consecutive readings k-1, k (calibration included) the instrument spends the
-    move c(p_{k-1}, p_k) (concurrent trapezoidal axes plus settling, ``gonio.motion``) and
+    move c(p_{k-1}, p_k) (concurrent trapezoidal axes plus settling, ``gonio.schedule.motion``) and
     reading k-1's integration, read-out and range changes; the summary runs from the first
     reading's start to the end of the last integration.
     """
@@ -241,7 +241,7 @@ def test_faults_campaign_completes_and_matches_fault_free(tmp_path):
 def test_campaign_on_named_ports_as_on_hardware(tmp_path):
     """``[instrument] ports`` drives whatever serves them (here a mock, as ``gonio mock`` would)."""
     from drivers.mock import serve
-    from gonio.campaign_file import check_campaign
+    from gonio.campaign.file import check_campaign
     from sim.brdf import from_spec
     from gonio_campaign_helpers import GGX_GOLD
 

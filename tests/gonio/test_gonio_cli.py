@@ -63,7 +63,7 @@ def test_run_info_query_export_on_an_example(tmp_path, capsys):
     out = capsys.readouterr().out
     value = float(out.split(":")[1].split()[0])
     assert "nearest measured node:" in out and "interpolated from" in out
-    from gonio.campaign_file import load_campaign
+    from gonio.campaign.file import load_campaign
     from sim.geometry import spherical_to_cartesian
 
     truth = load_campaign(toml).sample.eval(spherical_to_cartesian(np.radians(33.75), 0.0),

@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from gonio.campaign import run_campaign
-from gonio.campaign_file import check_campaign
+from gonio.campaign.file import check_campaign
 from gonio.cli import main
 from gonio.errors import CampaignFileError, NothingMeasuredError
 from gonio_campaign_helpers import make_campaign, to_toml, watchdog  # noqa: F401

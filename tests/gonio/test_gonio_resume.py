@@ -24,9 +24,9 @@ import pytest
 
 import tables
 from gonio.campaign import run_campaign
-from gonio.campaign_file import load_campaign
-from gonio.campaign_log import pose_key
-from gonio.campaign_plan import build_plan
+from gonio.campaign.file import load_campaign
+from gonio.campaign.log import pose_key
+from gonio.campaign.plan import build_plan
 from gonio.messages import Measure
 from gonio_campaign_helpers import GGX_GOLD, to_toml, watchdog  # noqa: F401
 from tables.store import FLAG_CALIBRATION, CampaignReader

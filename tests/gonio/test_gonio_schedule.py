@@ -11,10 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import minimum_spanning_tree
 
-from gonio import tour
+from gonio.schedule import tour
 from gonio.errors import PlanError
 from gonio.messages import Move
-from gonio.motion import MotionModel
+from gonio.schedule.motion import MotionModel
 from gonio.plans import adaptive_plan, in_plane_segments, never_blind, poses_plan, run_offline, uniform_grid
 from gonio.poses import Pose
 from gonio.schedule import Scheduler, lower_bound, optimize, plan_order, schedule, serpentine
@@ -147,7 +147,7 @@ def test_adaptive_plan_is_scheduled_per_batch():
 
 
 def test_kd_tree_candidates_match_the_exact_lists_for_equal_axes(monkeypatch):
-    import gonio.schedule as sched
+    import gonio.schedule.scheduler as sched
 
     m = MotionModel.from_config()
     P = random_poses(400, seed=9)

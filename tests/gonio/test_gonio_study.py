@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 
 from gonio.cli import main
 from gonio.study import campaign_plan, run_study
-from gonio.study_plots import pareto_front
-from gonio.study_spec import PRESETS, SAMPLE_PRESETS, StudyError, check_study, sample_spec
+from gonio.study.plots import pareto_front
+from gonio.study.spec import PRESETS, SAMPLE_PRESETS, StudyError, check_study, sample_spec
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RGL = ROOT.parent / "shared" / "data" / "measured" / "rgl"
@@ -178,7 +178,7 @@ def test_measured_rgl_paint_is_a_first_class_sample(tmp_path):
 
 
 def test_csv_round_trip_cheapest_point_and_front_comparison(small, tmp_path):
-    from gonio.study_plots import cheapest, main as plots_main, read_csv
+    from gonio.study.plots import cheapest, main as plots_main, read_csv
 
     rows = read_csv(small[2] / "study.csv")
     assert len(rows) == len(small[3]) and isinstance(rows[0]["cos_rel_rmse"], float)

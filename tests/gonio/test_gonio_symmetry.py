@@ -7,8 +7,8 @@ import pathlib
 import numpy as np
 import pytest
 
-from gonio.campaign_file import check_campaign
-from gonio.campaign_plan import build_plan, symmetry_of, table_param
+from gonio.campaign.file import check_campaign
+from gonio.campaign.plan import build_plan, symmetry_of, table_param
 from gonio.errors import CampaignFileError
 from gonio.plans import half_diff_poses
 

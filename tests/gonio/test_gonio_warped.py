@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gonio.campaign import run_campaign
-from gonio.campaign_log import pose_key
+from gonio.campaign.log import pose_key
 from gonio.cli import main
 from gonio.errors import NDFRecoveryError, NoLobeError
 from gonio.messages import Blind, Calibrate, Checkpoint, Measure

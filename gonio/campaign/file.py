@@ -38,7 +38,7 @@ from typing import Any, Mapping
 
 from gonio.errors import CampaignFileError, SceneError
 from gonio.schema import Field, Table, check
-from gonio.warped_campaign import RETRO_KEYS, WARPED_KEYS
+from gonio.campaign.warped import RETRO_KEYS, WARPED_KEYS
 
 DEG = math.pi / 180.0
 ROOT = "campaign"
@@ -240,7 +240,7 @@ def _folder_problems(spec: Mapping[str, Any], base_dir: pathlib.Path) -> list[st
 
 def _blind_problems(plan: Mapping[str, Any], where: str) -> list[str]:
     """A plan whose every pose is blind measures nothing: refuse it before anything is written."""
-    from gonio.campaign_plan import dry_run
+    from gonio.campaign.plan import dry_run
 
     run = dry_run(plan)
     if run is None or run[0]:
@@ -284,7 +284,7 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
     if spec.get("plan", {}).get("kind") == "half_diff":
         problems += _reciprocity_problems(spec["plan"], sample, f"{ROOT}.plan.reciprocal")
     if spec.get("plan", {}).get("kind") in ("retro_ndf", "warped") and not problems:
-        from gonio.warped_campaign import plan_problems
+        from gonio.campaign.warped import plan_problems
 
         problems += plan_problems(spec, sample, f"{ROOT}.plan")
     problems += _folder_problems(spec, base)

@@ -195,14 +195,14 @@ def plot_fronts(studies: Mapping[str, Sequence[Mapping[str, Any]]], path: pathli
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gonio.study_plots A/study.csv B/study.csv --out fronts.png``: compare studies.
+    """``python -m gonio.study.plots A/study.csv B/study.csv --out fronts.png``: compare studies.
 
     Plots the fronts of each sample and prints, per error target, the cheapest point in
     instrument time (any codec, and tables only: no analytic fit).
     """
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m gonio.study_plots", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m gonio.study.plots", description=main.__doc__)
     p.add_argument("csv", nargs="+", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, required=True)
     args = p.parse_args(argv)

@@ -1,12 +1,12 @@
 """Motion scheduling: order a plan's poses to minimise the instrument's motion time.
 
-The metric is the stages' own (:mod:`gonio.motion`: concurrent axes, trapezoidal profiles,
+The metric is the stages' own (:mod:`gonio.schedule.motion`: concurrent axes, trapezoidal profiles,
 settling, optional backlash compensation).  Orders offered:
 
 * :func:`plan_order` - as planned (the baseline every campaign would get unscheduled);
 * :func:`serpentine` - boustrophedon over binned axes, outer axis θi (the usual manual order);
 * :func:`optimize` - nearest neighbour, then 2-opt + Or-opt over k-nearest-neighbour
-  candidate lists (:mod:`gonio.tour`) until a local optimum or the wall-time budget.
+  candidate lists (:mod:`gonio.schedule.tour`) until a local optimum or the wall-time budget.
 
 :func:`lower_bound` is the weight of the minimum spanning tree of the start and the poses
 under s = min(c(p, q), c(q, p)): every path from the start through all poses is a spanning
@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gonio import tour
+from gonio.schedule import tour
 from gonio.errors import PlanError
-from gonio.motion import MotionModel
+from gonio.schedule.motion import MotionModel
 from gonio.poses import Pose, as_poses
 
 Array = NDArray[np.float64]
@@ -133,7 +133,7 @@ EXACT_NEIGHBOURS_MAX = 20_000
 def candidates(P: Array, model: MotionModel, k: int) -> NDArray[np.int64]:
     """Candidate neighbour lists ``(n, k)`` for the local search, nearest first under s.
 
-    Exact (:func:`gonio.tour.neighbours`) up to :data:`EXACT_NEIGHBOURS_MAX` rows; beyond,
+    Exact (:func:`gonio.schedule.tour.neighbours`) up to :data:`EXACT_NEIGHBOURS_MAX` rows; beyond,
     the 2k nearest in the Chebyshev distance of the coordinates divided by the axis speeds
     (a KD-tree; the same order as s when all axes have equal figures), re-ranked by s.
     """

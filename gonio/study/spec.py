@@ -31,7 +31,7 @@ from typing import Any, Mapping
 
 from gonio.errors import UsageError
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 RGL_DIR = ROOT.parent / "shared" / "data" / "measured" / "rgl"
 
 PLAN_KINDS = ("full", "reduced", "adaptive", "scene")

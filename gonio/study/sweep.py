@@ -1,7 +1,7 @@
 """``gonio study``: error against cost for every way of acquiring, storing and querying a BRDF.
 
 For one sample, :func:`run_study` sweeps acquisition resolution x plan kind x integration
-time (each one simulated acquisition, :func:`gonio.study_acquire.acquire`), then for each
+time (each one simulated acquisition, :func:`gonio.study.acquire.acquire`), then for each
 table every codec x interpolation method (:func:`tables.codecs.encode`), plus the
 uncompressed table itself (codec ``none``).  Each point records
 
@@ -17,7 +17,7 @@ uncompressed table itself (codec ``none``).  Each point records
   whole θ < 80° caps), and ``scene_cos_rel_rmse``, the same error at the direction pairs
   the ``scene`` plan's scene asks for (the error a scene-driven campaign is judged by).
 
-Artefacts (:mod:`gonio.study_plots`): ``study.csv``, ``study.md`` and the plots
+Artefacts (:mod:`gonio.study.plots`): ``study.csv``, ``study.md`` and the plots
 ``error_vs_instrument_time.png`` and ``error_vs_bytes.png`` with their Pareto fronts.
 """
 
@@ -31,11 +31,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from gonio.campaign_file import COMMON_PLAN
-from gonio.campaign_file import PLAN_KINDS as CAMPAIGN_PLANS
+from gonio.campaign.file import COMMON_PLAN
+from gonio.campaign.file import PLAN_KINDS as CAMPAIGN_PLANS
 from gonio.schema import check
-from gonio.study_acquire import Acquisition, acquire
-from gonio.study_spec import StudyError, check_study, sample_label, sample_spec
+from gonio.study.acquire import Acquisition, acquire
+from gonio.study.spec import StudyError, check_study, sample_label, sample_spec
 
 #: Incidences (deg) of the adaptive in-plane lines.
 ADAPTIVE_THETA_I_DEG = [10.0, 30.0, 50.0, 70.0]
@@ -177,12 +177,12 @@ def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> l
 
 
 def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
-    """Run the study ``spec`` (see :mod:`gonio.study_spec`) and write its artefacts.
+    """Run the study ``spec`` (see :mod:`gonio.study.spec`) and write its artefacts.
 
     Parameters
     ----------
     spec : dict
-        The study spec (validated by :func:`gonio.study_spec.check_study`).
+        The study spec (validated by :func:`gonio.study.spec.check_study`).
     progress : callable, optional
         Called with one line of text per acquisition.
 
@@ -192,7 +192,7 @@ def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
         A bad spec (the message names the key).
     """
     from gonio.samples import sample_from_spec
-    from gonio.study_plots import write_artefacts
+    from gonio.study.plots import write_artefacts
     from sim.errors import SpecError
 
     start = time.perf_counter()

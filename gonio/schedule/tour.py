@@ -3,7 +3,7 @@
 Tours are open paths over the rows of a pose array ``P`` ``(n, 4)`` with row 0 the start
 (where the stages are); ``tour`` ``(n,)`` lists rows in visiting order with ``tour[0] = 0``
 and ``pos`` is its inverse.  The local search optimizes the symmetric time
-s = min(c(p, q), c(q, p)) of :mod:`gonio.motion` (segment reversals do not change an
+s = min(c(p, q), c(q, p)) of :mod:`gonio.schedule.motion` (segment reversals do not change an
 s-length), over candidate moves restricted to each node's k nearest neighbours, with a
 queue of "don't look" bits (Bentley 1992).  Moves:
 
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gonio.motion import sym_time
+from gonio.schedule.motion import sym_time
 from sim.numerics import JIT, njit
 
 EPS = 1e-10

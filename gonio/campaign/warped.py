@@ -91,9 +91,9 @@ def instrument_config(spec: Mapping[str, Any]) -> InstrumentConfig:
 
 def estimate_hours(poses: np.ndarray, spec: Mapping[str, Any], config: InstrumentConfig, channels: int) -> float:
     """Instrument time (h) of measuring ``poses`` in plan order: the stages' motion
-    (:meth:`gonio.motion.MotionModel.path_time`) plus, per reading, the integration (once
+    (:meth:`gonio.schedule.motion.MotionModel.path_time`) plus, per reading, the integration (once
     per channel when read sequentially) and the detector's readout."""
-    from gonio.motion import MotionModel
+    from gonio.schedule.motion import MotionModel
 
     det = spec.get("detector", {})
     reads = channels if det.get("read", "all") == "sequential" else 1

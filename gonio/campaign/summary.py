@@ -1,7 +1,7 @@
 """The summary a campaign prints, and the end-of-campaign steps that fill it in.
 
 :func:`fill_counts` reads the counts and the instrument time off the log rows;
-:func:`finish` grids the readings into the campaign's table (:mod:`gonio.campaign_plan`),
+:func:`finish` grids the readings into the campaign's table (:mod:`gonio.campaign.plan`),
 writes it to the campaign file with an optional EXR preview, and records the table's error
 against the simulated sample.
 """
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from gonio.campaign_file import Campaign
-from gonio.campaign_log import CampaignLog
-from gonio.campaign_plan import grid_readings, reading_error, table_error, usable
+from gonio.campaign.file import Campaign
+from gonio.campaign.log import CampaignLog
+from gonio.campaign.plan import grid_readings, reading_error, table_error, usable
 from gonio.errors import NothingMeasuredError
 from tables.store import FLAG_CALIBRATION, FLAG_RETRIED
 
@@ -96,14 +96,14 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
     record cells and the error against the simulated sample in ``summary``.
 
     ``retro_ndf`` and ``warped`` plans build their result from the plan's return value
-    (:mod:`gonio.warped_finish`) instead of gridding."""
+    (:mod:`gonio.campaign.warped_finish`) instead of gridding."""
     if log.store is None or not len(usable(rows)):
         raise NothingMeasuredError(f"the campaign took no usable reading ({summary.readings} logged, blind: "
                                    f"{', '.join(f'{k} {v}' for k, v in sorted(summary.blind.items())) or 'none'}); "
                                    "nothing to grid")
     spec = campaign.spec
     if spec["plan"]["kind"] in ("retro_ndf", "warped"):
-        from gonio.warped_finish import finish_warped
+        from gonio.campaign.warped_finish import finish_warped
 
         finish_warped(summary, campaign, log, rows, ref, wavelengths, result)
         return

@@ -4,7 +4,7 @@
 ``Measure`` go to a :class:`~gonio.instrument.Gonioreflectometer` (the embedded mock of
 :mod:`gonio.mockrig` unless ``[instrument] ports`` are given), each reading is logged and
 flushed as it arrives (every ``[output] flush_every`` readings and at each ``Checkpoint``;
-:mod:`gonio.campaign_log`), ``Calibrate`` measures the reference,
+:mod:`gonio.campaign.log`), ``Calibrate`` measures the reference,
 ``Blind`` poses are counted by reason and skipped.  With ``resume=True`` the logged
 readings are sent back to the plan for the ``Measure`` of their pose, without
 moving or measuring, until the log is exhausted; then the campaign continues live, so no
@@ -32,10 +32,10 @@ from typing import Any, Iterator, NamedTuple, TextIO
 import numpy as np
 
 from gonio import messages as msgs
-from gonio.campaign_file import Campaign
-from gonio.campaign_log import CampaignLog
-from gonio.campaign_plan import build_plan, dry_run
-from gonio.campaign_summary import Summary, fill_counts, finish
+from gonio.campaign.file import Campaign
+from gonio.campaign.log import CampaignLog
+from gonio.campaign.plan import build_plan, dry_run
+from gonio.campaign.summary import Summary, fill_counts, finish
 from gonio.errors import CampaignError, NothingMeasuredError, UnreachablePoseError
 from gonio.instrument import Gonioreflectometer, Measurement
 from sim.instrument import CALIBRATION_POSES
@@ -66,7 +66,7 @@ def sigint_pauses(stop: threading.Event) -> Iterator[None]:
 def _order(campaign: Campaign) -> Any:
     if campaign.spec["plan"]["order"] != "scheduled":
         return None
-    from gonio.motion import MotionModel
+    from gonio.schedule.motion import MotionModel
     from gonio.schedule import Scheduler
 
     config = None
@@ -305,7 +305,7 @@ def run_campaign(campaign: Campaign, *, resume: bool = False, progress: Any = Tr
     Parameters
     ----------
     campaign : Campaign
-        From :func:`gonio.campaign_file.load_campaign` or ``check_campaign``.
+        From :func:`gonio.campaign.file.load_campaign` or ``check_campaign``.
     resume : bool
         Continue the output file's log (replaying it into the plan); a missing file starts fresh.
     progress : bool or progress bar

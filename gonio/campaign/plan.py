@@ -70,7 +70,7 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
     if kind == "scene":
         return plans.scene_plan(plan["scene"], **opts)
     if kind in ("retro_ndf", "warped"):
-        from gonio.warped_campaign import build
+        from gonio.campaign.warped import build
 
         return build(plan, **opts)
     raise ValueError(f"unknown plan kind {kind!r}")  # the schema rules this out

@@ -24,9 +24,9 @@ import math
 from typing import Any
 
 
-from gonio.campaign_file import Campaign
-from gonio.campaign_log import CampaignLog
-from gonio.campaign_plan import reading_error
+from gonio.campaign.file import Campaign
+from gonio.campaign.log import CampaignLog
+from gonio.campaign.plan import reading_error
 from gonio.errors import CampaignError
 from gonio.plans.warped_plan import RetroMeasured, WarpedMeasured
 from sim.brdf.microfacet import Distribution

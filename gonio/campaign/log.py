@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from gonio.campaign_plan import calibration_groups
+from gonio.campaign.plan import calibration_groups
 from gonio.errors import CampaignError
 from gonio.instrument import Measurement
 from tables.errors import StoreError

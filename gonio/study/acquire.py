@@ -1,7 +1,7 @@
 """One simulated acquisition of a study: a plan run on the virtual instrument, gridded to a table.
 
 :func:`acquire` drives a :mod:`gonio.plans` generator, built by
-:func:`gonio.campaign_plan.build_plan` from the same ``[plan]`` dict a campaign file holds,
+:func:`gonio.campaign.plan.build_plan` from the same ``[plan]`` dict a campaign file holds,
 against a :class:`sim.instrument.VirtualInstrument` with the embedded mock's configuration
 (:func:`gonio.mockrig.instrument_config`).  Measuring order is the runner's
 :class:`gonio.schedule.Scheduler` (deterministic: no time budget), and the instrument's
@@ -10,7 +10,7 @@ readout of every reading, and the Spectralon calibration the plan asks for first
 (:func:`sim.instrument.calibrate`, the runner's two repeats per pose), from the homed
 instrument (the first move included, homing and lamp warm-up not) to the end of the last
 integration, as the runner ends it.  Readings are calibrated and
-gridded by :func:`gonio.campaign_plan.grid_readings`, as at the end of a campaign.
+gridded by :func:`gonio.campaign.plan.grid_readings`, as at the end of a campaign.
 
 Plans whose poses do not depend on the readings are measured in one
 :meth:`~sim.instrument.VirtualInstrument.measure_batch` call (bit-identical to measuring
@@ -27,9 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gonio import messages as msgs
-from gonio.campaign_plan import build_plan, grid_readings
+from gonio.campaign.plan import build_plan, grid_readings
 from gonio.mockrig import instrument_config
-from gonio.motion import MotionModel
+from gonio.schedule.motion import MotionModel
 from gonio.schedule import Scheduler
 from sim.instrument import VirtualInstrument, calibrate
 from sim.instrument.readout import FLAG_DARK as SIM_DARK
@@ -54,7 +54,7 @@ class Acquisition:
     instrument_s : float
         Simulated instrument seconds: calibration + tour + integration/readout.
     motion_s : float
-        Motion time of the measured tour alone (:meth:`gonio.motion.MotionModel.path_time`).
+        Motion time of the measured tour alone (:meth:`gonio.schedule.motion.MotionModel.path_time`).
     wall_s : float
         Wall seconds of planning, scheduling, simulated measuring and gridding.
     """
