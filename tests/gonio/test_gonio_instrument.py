@@ -20,10 +20,11 @@ DEG = math.pi / 180.0
 
 
 def test_facade_imports_nothing_of_the_simulation():
-    source = pathlib.Path(__file__).resolve().parents[2] / "gonio" / "instrument.py"
-    tree = ast.parse(source.read_text())
-    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-    names += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
+    names = []
+    for source in sorted((pathlib.Path(__file__).resolve().parents[2] / "gonio" / "instrument").glob("*.py")):
+        tree = ast.parse(source.read_text())
+        names += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        names += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
     assert not [n for n in names if n.split(".")[0] in ("sim", "tables")], names
 
 
