@@ -48,7 +48,7 @@ def test_every_problem_is_reported_with_its_key_path():
 
 def test_booleans_are_not_numbers():
     _, problems = check({"name": "x", "seed": True, "plan": {"kind": "grid4"}, "sample": {}}, SCHEMA, "c")
-    assert problems == ["c.seed: must be a integer; got bool True"]
+    assert problems == ["c.seed: must be an integer; got bool True"]
 
 
 def test_analytic_sample():
