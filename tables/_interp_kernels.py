@@ -266,12 +266,10 @@ def _blend_block(start, n_rows, values, mask, has_mask, nearest, random_order, b
                 o[r + c] = math.nan
             continue
         if nearest:
-            src = base * channels
-            if channels == 3:  # unrolled: one conversion each on a float32 table, no loop
-                o[_u(r)], o[_u(r + 1)], o[_u(r + 2)] = v[_u(src)], v[_u(src + 1)], v[_u(src + 2)]
-                continue
+            # (an unrolled copy for 3 channels put float32 3 % ahead of float64 here, but slowed
+            # float64 by 3-4 %, as did any extra branch in this loop: measured, not kept)
             for c in range(channels):
-                o[_u(r + c)] = v[_u(src + c)]
+                o[_u(r + c)] = v[_u(base * channels + c)]
             continue
         cw[0] = 1.0
         ci[0] = base
