@@ -2,8 +2,8 @@
 
 For one campaign file, :func:`kill_and_resume` runs the campaign uninterrupted (the
 reference; ``parallel`` copies at once, which must agree bit for bit, timed under the
-same load as the killed runs), then for each of ``moments`` seeded instants spread
-uniformly over the reference's wall time (start-up, acquisition, gridding, the error against truth, the EXR
+same load as the killed runs), then for each of ``moments`` seeded instants, one drawn
+uniformly in each of ``moments`` equal slices of the reference's wall time (start-up, acquisition, gridding, the error against truth, the EXR
 preview, the final compaction) it
 
 1. starts ``gonio run`` in a forked child (a fresh process state, the imports shared),
@@ -257,8 +257,12 @@ def harness(campaign: pathlib.Path, output: str, table: str, moments: int, seed:
     for other in ref_dirs[1:]:
         if same(reference, _snapshot(other / output, table)):
             raise RuntimeError(f"two uninterrupted runs of {campaign} differ: the campaign is not reproducible")
+    # stratified: one seeded instant in each of ``moments`` equal slices of the run, so every
+    # phase longer than a slice gets a kill (uniform draws left acquisition without one at
+    # 25 moments on a loaded machine)
     rng = random.Random(seed)
-    killed = _kill_all([rng.uniform(0.0, 1.05 * report.reference_s) for _ in range(moments)],
+    span = 1.05 * report.reference_s / moments
+    killed = _kill_all([(k + rng.random()) * span for k in range(moments)],
                        campaign, output, scratch, parallel)
     outcomes = [_inspect(slot, output, table, reference) for slot in killed]
     _resume_all([(s, o) for s, o in zip(killed, outcomes) if o.opened], campaign.name, output, table,
