@@ -10,7 +10,8 @@ Run: ``.venv/bin/python bench/bench_tables.py [--queries N] [--threads T]``
    beside float64 (float32 is the float64 values rounded): nearest, linear and masked linear
    Mq/s side by side, the bytes each holds and the float32/float64 ratios.
    Also the full ``Table.eval`` pipeline from directions (half/diff mapping included), for
-   both precisions.
+   both precisions, beside the mapping alone (the fused kernel and the generic NumPy path)
+   and, on the MERL layout, the scipy pipeline (NumPy half/diff angles, then RGI).
 2. For every filter in ``tables.FILTERS``: MB/s writing and reading a 90x90x180x3 table of a
    GGX gold BRDF (smooth data, as measured tables are; float32, as ``Table.from_brdf``
    builds it), and the compression ratio.
@@ -91,15 +92,49 @@ def bench_queries(label: str, param, n: int, threads: int, rng) -> None:
     masked = _ours(grid, flat, blind, q, "linear", threads)
     print(f"  linear with 5 % of cells masked: ours {masked:7.2f} Mq/s ({threads} thread, CPU time)")
     bench_precision(grid, flat, blind, q, threads)
-    for dtype in (np.float64, np.float32):
-        table = tables.Table(param, values, dtype=dtype)
-        wi, wo = param.directions(q[: n // 4])
-        ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
-        wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
-        table.eval(wi[:100], wo[:100])
-        t = best_of(lambda: table.eval(wi, wo), repeat=2, clock=time.perf_counter)
-        print(f"  Table.eval from directions ({np.dtype(dtype).name}, linear, half/diff mapping included, "
-              f"all threads): {wi.shape[0] / t / 1e6:.2f} Mq/s")
+    bench_eval(param, values, q[: n // 4], threads)
+
+
+def numpy_half_diff(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """The peer's direction -> (u_h, θd, φd) transform, written in NumPy (Rusinkiewicz 1998)."""
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    theta_h, phi_h = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2]), np.arctan2(h[:, 1], h[:, 0])
+    c, s = np.cos(phi_h), np.sin(phi_h)
+    x1, y1 = c * wi[:, 0] + s * wi[:, 1], -s * wi[:, 0] + c * wi[:, 1]
+    ct, st = np.cos(theta_h), np.sin(theta_h)
+    dx, dz = ct * x1 - st * wi[:, 2], st * x1 + ct * wi[:, 2]
+    theta_d, phi_d = np.arctan2(np.hypot(dx, y1), dz), np.mod(np.arctan2(y1, dx), math.pi)
+    return np.column_stack([np.sqrt(theta_h / (0.5 * math.pi)), theta_d, phi_d])
+
+
+def bench_eval(param, values: np.ndarray, q: np.ndarray, threads: int) -> None:
+    """``Table.eval`` from directions (the mapping included) on ``threads`` threads, CPU time,
+    for float32 and float64 storage, beside the generic NumPy mapping and the scipy pipeline
+    (:func:`numpy_half_diff` then RegularGridInterpolator) on the same pairs."""
+    wi, wo = param.directions(q)
+    ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    wi, wo = np.ascontiguousarray(wi[ok]), np.ascontiguousarray(wo[ok])
+    m = wi.shape[0]
+    prev = set_threads(threads)
+    try:
+        rates = {}
+        for dtype in (np.float64, np.float32):
+            table = tables.Table(param, values, dtype=dtype)
+            table.eval(wi[:100], wo[:100])
+            rates[np.dtype(dtype).name] = m / best_of(lambda: table.eval(wi, wo), repeat=5) / 1e6
+        generic = m / best_of(lambda: tables.param.Parameterization.coords(param, wi, wo), repeat=3) / 1e6
+        fused = m / best_of(lambda: param.coords(wi, wo), repeat=5) / 1e6
+    finally:
+        set_threads(prev)
+    line = ", ".join(f"{k} {v:.2f} Mq/s" for k, v in rates.items())
+    print(f"  Table.eval from directions ({threads} thread, CPU time): {line}")
+    print(f"    direction -> grid coordinates alone: {fused:.2f} Mq/s ({type(param).__name__}.coords), "
+          f"generic NumPy path {generic:.2f} Mq/s")
+    if param.kind == "halfdiff3":
+        interp = RegularGridInterpolator([a.nodes for a in param.axes], values, bounds_error=False, fill_value=None)
+        peer = m / best_of(lambda: interp(numpy_half_diff(wi, wo)), repeat=2) / 1e6
+        print(f"    peer: NumPy half/diff + scipy RGI {peer:.3f} Mq/s; ours (float32) {rates['float32'] / peer:.1f}x")
 
 
 def bench_precision(grid, flat, blind, q, threads: int, repeat: int = 7) -> None:
