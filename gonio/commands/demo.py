@@ -32,7 +32,7 @@ DEMO = {
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the end-to-end demo on the embedded mock", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default=".", help="folder for demo.h5 and demo_preview.exr (default: here)")
+    p.add_argument("--out", default=".", help="folder for demo.h5 and demo_preview.exr, made if its parent exists (default: here)")
     p.add_argument("--size", type=int, default=8, help="cells per half/difference axis (default 8)")
     p.add_argument("--seed", type=int, default=0, help="instrument noise seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -53,8 +53,11 @@ def run(args: argparse.Namespace) -> int:
     if not 2 <= args.size <= 30:
         raise UsageError(f"--size {args.size}: must lie in [2, 30]")
     out = pathlib.Path(args.out)
-    if not out.is_dir():
-        raise UsageError(f"--out {out}: not a folder")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: its parent folder {out.parent} does not exist")
+    out.mkdir(exist_ok=True)  # a new folder in an existing one, as a user naming it expects
     campaign = demo_campaign(out, args.size, args.seed)
     campaign.output.unlink(missing_ok=True)  # the demo always starts afresh
     print(f"gonio demo: serving the mock instrument on ptys; measuring {DEMO['sample']['model']} "

@@ -46,6 +46,14 @@ def test_demo_writes_table_preview_and_summary(tmp_path, capsys):
     assert sorted(channels) == ["B", "G", "R", "coverage"]  # RGB gold, read one filter-wheel channel at a time
     assert f"preview         {tmp_path / 'demo_preview.exr'} (" in out
     assert main(["demo", "--out", str(tmp_path), "--size", "1"]) == 2
+    assert main(["demo", "--out", str(tmp_path / "missing" / "deeper"), "--size", "3"]) == 2  # no parent
+    (tmp_path / "a-file").write_text("x")
+    assert main(["demo", "--out", str(tmp_path / "a-file"), "--size", "3"]) == 2
+
+
+def test_demo_makes_its_output_folder(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "new"), "--size", "2", "--no-progress"]) == 0
+    assert (tmp_path / "new" / "demo.h5").stat().st_size > 0
 
 
 def test_run_info_query_export_on_an_example(tmp_path, capsys):
