@@ -45,7 +45,8 @@ import numpy as np
 SLOW_MACHINE = "\n[instrument]\ntimeout_s = 10.0\n"
 #: The example campaigns the harness kills, with the grid sizes that keep one run short.
 EXAMPLES = (("half_diff.toml", "half_diff.h5", {"n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}),
-            ("grid_reduced.toml", "grid_reduced.h5", {}))
+            ("grid_reduced.toml", "grid_reduced.h5", {}),
+            ("warped.toml", "warped.h5", {"n_theta_h": 16, "n_theta_i": 3, "resolution": 6}))
 
 #: Log fields compared bit for bit (``t_wall`` is wall time; ``batch``, ``batch_rows`` depend on the cut).
 LOG_FIELDS = ("seq", "commanded", "actual", "value", "uncertainty", "range", "flags", "t_instrument")
@@ -128,18 +129,38 @@ def _wait(pid: int, timeout_s: float) -> int | None:
     return None
 
 
+#: Groups of a campaign file that hold results (grid tables, warped tables, NDFs).
+RESULT_ROOTS = ("tables", "warped", "ndf")
+
+
+def _results(path: pathlib.Path) -> dict[str, np.ndarray]:
+    """Every dataset under :data:`RESULT_ROOTS` of a file (closed, or as a kill left it), by its path."""
+    import h5py
+
+    from tables.h5safe import open_read
+
+    arrays: dict[str, np.ndarray] = {}
+    with open_read(path) as f:
+        for root in RESULT_ROOTS:
+            if root in f:
+                f[root].visititems(lambda name, obj, root=root: arrays.__setitem__(f"{root}/{name}", obj[()])
+                                   if isinstance(obj, h5py.Dataset) else None)
+    return arrays
+
+
+def _has_result(arrays: dict[str, np.ndarray], table: str) -> bool:
+    return any(key.split("/")[1] == table for key in arrays)
+
+
 def _snapshot(path: pathlib.Path, table: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The log rows and the table arrays of a finished campaign file."""
-    import tables
+    """The log rows and every result array of a finished campaign file (grid, warped or NDF)."""
     from tables.store import CampaignReader
 
     with CampaignReader(path) as reader:
         rows = reader.readings()
-    with tables.open(path) as tf:
-        t = tf[table]
-        arrays = {"values": np.asarray(t.values), "mask": np.asarray(t.mask)}
-        if t.uncertainty is not None:
-            arrays["uncertainty"] = np.asarray(t.uncertainty)
+    arrays = _results(path)
+    if not _has_result(arrays, table):
+        raise RuntimeError(f"{path}: no result named {table!r} under /{', /'.join(RESULT_ROOTS)}")
     return rows, arrays
 
 
@@ -176,7 +197,8 @@ def phase_of(path: pathlib.Path, table: str, reference_rows: int) -> str:
     if n < reference_rows:
         return "acquisition"
     with tables.open(path) as tf:
-        return "finishing" if table in tf else "gridding"
+        gridded = table in tf
+    return "finishing" if gridded or _has_result(_results(path), table) else "gridding"
 
 
 def _opens(path: pathlib.Path) -> str:
@@ -192,6 +214,7 @@ def _opens(path: pathlib.Path) -> str:
         with tables.open(path) as tf:
             for name in tf:
                 tf[name]
+        _results(path)  # every grid, warped and NDF dataset reads
     except Exception as exc:  # noqa: BLE001 - any failure to open is the finding
         return f"{type(exc).__name__}: {exc}"
     return ""

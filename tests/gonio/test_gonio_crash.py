@@ -1,7 +1,8 @@
-"""kill -9 at 50 seeded moments (25 each) of two example campaigns: every file opens, every resume
+"""kill -9 at 58 seeded moments of three example campaigns (25 each for the grids, 8 for the
+warped plan, whose results are a WarpedTable and an NDF): every file opens, every resume
 finishes with the log and the table bit-identical to an uninterrupted run (issue 18).
 
-The moments are spread uniformly over the whole run (start-up, acquisition, gridding, the
+The moments are stratified over the whole run (start-up, acquisition, gridding, the
 error against truth, the EXR preview, compaction); ``bench/bench_reliability.py`` runs
 the longer variant (100 moments each).
 """
@@ -13,10 +14,15 @@ import pytest
 from gonio.crashtest import EXAMPLES, kill_and_resume, shrunk_example
 
 
+#: Kills per example in the suite (the bench runs 100 each).
+MOMENTS = {"half_diff.toml": 25, "grid_reduced.toml": 25, "warped.toml": 8}
+
+
 @pytest.mark.parametrize("example, output, sizes", EXAMPLES)
-def test_kill_at_25_moments_then_resume_is_bit_identical(tmp_path, example, output, sizes):
+def test_kills_then_resume_are_bit_identical(tmp_path, example, output, sizes):
     campaign = shrunk_example(example, sizes, tmp_path / "campaign")
-    report = kill_and_resume(campaign, output, "measured", moments=25, seed=len(example), scratch=tmp_path / "runs")
+    report = kill_and_resume(campaign, output, "measured", moments=MOMENTS[example], seed=len(example),
+                             scratch=tmp_path / "runs")
     bad = [o for o in report.outcomes if not o.identical]
     assert not bad, bad[:5]
     phases = report.phases()
