@@ -7,10 +7,9 @@ the camera sees (n·(c - p) > 0) and a light lights (n·(l - p) > 0) queries
     wi = R (l - p)/|l - p|,   wo = R (c - p)/|c - p|,   R = rows (t, n × t, n),
 
 in its local frame (``shared/DESIGN.md``).  Shadowing between objects is ignored, which can
-only add queries.  :func:`gonio.plans.cover` picks the measurement poses: the centres of the cells of a
-ring grid on each hemisphere, with spacing Δθ <= τ, that the queries fall in; any direction
-in a cell is within Δθ/2 + sin θ · π/n_k <= Δθ <= τ of its centre (meridian step plus
-parallel step), so every query is answered within the tolerance τ.
+only add queries.  :func:`gonio.plans.cover` picks the measurement poses: the nodes of a
+half/difference table that the multilinear interpolation of each query blends (its cell's
+2^D corners), so the table answers every query from measured nodes.
 
 Example
 -------
@@ -19,7 +18,7 @@ Example
 >>> scene = parse_scene(spec)
 >>> from gonio.plans import cover
 >>> cov = cover(scene)
->>> bool(cov.fraction < 0.05)
+>>> bool(cov.fraction < 0.1)
 True
 """
 

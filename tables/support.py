@@ -61,18 +61,36 @@ def _angle_deg(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     return np.degrees(np.arctan2(cross, np.sum(a * b, axis=-1)))
 
 
+def corner_cells(param: Any, rows: NDArray) -> NDArray[np.int64]:
+    """Flat (C-order) cell indices of the 2^D nodes multilinear interpolation blends.
+
+    Parameters
+    ----------
+    param : tables.param.Parameterization
+    rows : ndarray, shape (M, D)
+        Grid coordinates (:meth:`Parameterization.coords`).
+
+    Returns
+    -------
+    ndarray of int64, shape (M, 2^D)
+        Corner k takes the upper bracket on axis d when bit d of k is set (a clamped query
+        past an edge has both brackets on the edge node, so some corners repeat).
+    """
+    brackets = [locate_axis(a, rows[:, d])[:2] for d, a in enumerate(param.axes)]
+    out = np.empty((rows.shape[0], 1 << len(brackets)), dtype=np.int64)
+    for corner in range(out.shape[1]):
+        idx = tuple(brackets[d][(corner >> d) & 1] for d in range(len(brackets)))
+        out[:, corner] = np.ravel_multi_index(idx, param.shape)
+    return out
+
+
 def _corners_measured(table: Any, rows: NDArray, node: NDArray[np.int64]) -> NDArray[np.bool_]:
     mask = table.mask
     if mask.all():
         return np.ones(rows.shape[0], dtype=bool)
     if table.method == "nearest":
         return mask[tuple(node.T)]
-    ok = np.ones(rows.shape[0], dtype=bool)
-    brackets = [locate_axis(a, rows[:, d])[:2] for d, a in enumerate(table.param.axes)]
-    for corner in range(1 << len(brackets)):
-        idx = tuple(brackets[d][(corner >> d) & 1] for d in range(len(brackets)))
-        ok &= mask[idx]
-    return ok
+    return np.all(mask.reshape(-1)[corner_cells(table.param, rows)], axis=1)
 
 
 def support(table: Any, wi: ArrayLike, wo: ArrayLike) -> Support:
@@ -99,4 +117,4 @@ def support(table: Any, wi: ArrayLike, wo: ArrayLike) -> Support:
                    node_wo.reshape(lead + (3,)))
 
 
-__all__ = ["Support", "support", "nearest_nodes"]
+__all__ = ["Support", "support", "nearest_nodes", "corner_cells"]

@@ -81,7 +81,9 @@ PLAN_KINDS: dict[str, dict[str, Any]] = {
         "floor": Field(float, default=0.0, lo=0.0), "min_step_deg": Field(float, default=0.25, lo=0.0),
         "max_rounds": Field(int, default=6, lo=0, hi=20),
     },
-    "scene": {"scene": Table(open=True, doc="the scene (gonio.scene): camera, lights, objects, tolerance_deg")},
+    "scene": {"scene": Table(open=True, doc="the scene (gonio.scene): camera, lights, objects, tolerance_deg"),
+              "shape": Field(list, default=[], items=int, lo=1, hi=360,
+                             doc="cells of the scene's half/diff table ([] = from tolerance_deg)")},
     "retro_ndf": RETRO_KEYS,
     "warped": WARPED_KEYS,
 }
@@ -171,14 +173,28 @@ def _plan_problems(plan: Mapping[str, Any], where: str) -> tuple[dict, list[str]
         from gonio.scene import parse_scene
 
         try:
-            parse_scene(parsed["scene"], f"{where}.scene")
+            scene = parse_scene(parsed["scene"], f"{where}.scene")
         except SceneError as exc:
             problems += exc.problems
+        else:
+            problems += _scene_problems(scene, parsed.get("shape", []), where)
     if kind == "grid" and parsed.get("bilateral") and parsed.get("n_phi", 0) % 2:
         problems.append(f"{where}.n_phi: bilateral symmetry needs an even n_phi; got {parsed['n_phi']}")
     if kind == "half_diff" and parsed.get("bilateral") and parsed.get("n_phi_d", 0) % 2:
         problems.append(f"{where}.n_phi_d: bilateral symmetry needs an even n_phi_d; got {parsed['n_phi_d']}")
     return parsed, problems
+
+
+def _scene_problems(scene: Any, shape: list[int], where: str) -> list[str]:
+    """A scene the instrument cannot see at all, or a ``shape`` that does not fit its layout."""
+    from gonio.plans import scene_layout, scene_problems
+
+    problems = scene_problems(scene, where=f"{where}.scene")
+    try:
+        scene_layout(scene, shape or None)
+    except ValueError as exc:
+        problems.append(f"{where}.shape: {exc}")
+    return problems
 
 
 def _fault_problems(faults: Mapping[str, Any], where: str) -> list[str]:
@@ -276,6 +292,9 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
     problems += _fault_problems(faults, f"{ROOT}.instrument.mock.faults")
     if "output" in spec:
         problems += _output_problems(spec["output"], f"{ROOT}.output")
+        if spec.get("plan", {}).get("kind") == "scene" and spec["output"].get("param", "auto") != "auto":
+            problems.append(f"{ROOT}.output.param: a scene plan measures the nodes of its own table layout; "
+                            f"leave it \"auto\" and set {ROOT}.plan.shape instead")
     if spec["instrument"].get("ports") and spec.get("calibration", {}).get("reference") == "spectralon" \
             and not spec["calibration"]["reference_fr"]:
         problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")

@@ -68,7 +68,7 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
     if kind == "in_plane":
         return plans.in_plane_plan(np.radians(plan["theta_i_deg"]), np.radians(plan["theta_o_deg"]), **opts)
     if kind == "scene":
-        return plans.scene_plan(plan["scene"], **opts)
+        return plans.scene_plan(plan["scene"], shape=plan["shape"] or None, **opts)
     if kind in ("retro_ndf", "warped"):
         from gonio.campaign.warped import build
 
@@ -110,6 +110,10 @@ def table_param(plan: Mapping[str, Any], output: Mapping[str, Any]):
         return layout(plan["n_theta_h"], plan["n_theta_d"], plan["n_phi_d"])
     if param == "auto" and kind == "grid":
         return _grid_spherical4(plan["n_theta"], plan["n_phi"])
+    if kind == "scene":  # the plan measures this layout's nodes ([output] param must stay "auto")
+        from gonio.scene import parse_scene
+
+        return plans.scene_layout(parse_scene(plan["scene"]), plan["shape"] or None)
     param = "halfdiff3" if param == "auto" else param
     builders = {"halfdiff3": halfdiff3, "halfdiff3u": halfdiff3u, "spherical4": spherical4, "halfdiff4": halfdiff4}
     return builders[param](*(shape or DEFAULT_SHAPES[param]))
@@ -188,7 +192,7 @@ def grid_readings(rows: NDArray, plan: Mapping[str, Any], output: Mapping[str, A
     samples = samples_from_readings(meas, pose=output["pose"])
     if wavelengths_nm is not None and len(wavelengths_nm) == samples.channels:
         object.__setattr__(samples, "wavelengths_nm", tuple(float(w) for w in wavelengths_nm))
-    aligned = output["param"] == "auto" and plan["kind"] in ("half_diff", "grid")
+    aligned = output["param"] == "auto" and plan["kind"] in ("half_diff", "grid", "scene")
     return grid(samples, param, reciprocal=sym.reciprocal, isotropic=sym.isotropic, name=output["table"],
                 bandwidth=ALIGNED_BANDWIDTH if aligned else scatter_bandwidth(param))
 

@@ -20,7 +20,7 @@ from gonio.plans.core import (
 from gonio.plans.grids import (
     full_grid, half_diff_cells, half_diff_poses, in_plane_poses, phi_nodes, theta_nodes, uniform_grid,
 )
-from gonio.plans.scene_plan import Coverage, RingGrid, cover, scene_plan
+from gonio.plans.scene_plan import Coverage, cover, resolution, scene_layout, scene_plan, scene_problems
 from gonio.plans.standard import grid_plan, half_diff_plan, in_plane_plan, poses_plan, uniform_grid_plan
 from gonio.plans.symmetry import (
     Symmetry, canonical_keys, canonical_poses, expected_count, reduce_poses, reduction_factor,
@@ -30,6 +30,7 @@ __all__ = [
     "Context", "Measured", "measure_batch", "measure_poses", "make_context", "run_offline", "instrument_blind_reason",
     "never_blind", "full_grid", "uniform_grid", "theta_nodes", "phi_nodes", "half_diff_cells", "half_diff_poses",
     "in_plane_poses", "poses_plan", "grid_plan", "uniform_grid_plan", "half_diff_plan", "in_plane_plan",
-    "adaptive_plan", "in_plane_segments", "split_pairs", "scene_plan", "cover", "Coverage", "RingGrid",
+    "adaptive_plan", "in_plane_segments", "split_pairs", "scene_plan", "cover", "Coverage",
+    "scene_layout", "scene_problems", "resolution",
     "Symmetry", "canonical_poses", "canonical_keys", "reduce_poses", "reduction_factor", "expected_count",
 ]

@@ -70,8 +70,9 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True) -> tuple[dict[str,
     """The campaign ``[plan]`` and ``[output]`` of a study plan kind at resolution ``n``.
 
     The table is always a half/difference table of n x n x 2n cells (φd over [0, π)),
-    aligned with the readings for ``full``/``reduced``, kernel-gridded from the scattered
-    readings otherwise.  For a sample that does not declare reciprocity (``reciprocal=False``:
+    aligned with the readings for ``full``/``reduced`` and ``scene`` (which measures only the
+    nodes its scene's pairs interpolate from), kernel-gridded from the scattered readings
+    otherwise.  For a sample that does not declare reciprocity (``reciprocal=False``:
     measured data) it is the unfolded n x n x 4n ``halfdiff3u`` (φd over [0, 2π)), measured so.
     """
     phi_cells = 2 * n if reciprocal else 4 * n
@@ -82,12 +83,14 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True) -> tuple[dict[str,
     elif kind == "adaptive":
         raw = {"kind": "adaptive", "theta_i_deg": ADAPTIVE_THETA_I_DEG, "n_initial": 2 * n + 1, "max_rounds": 4}
     elif kind == "scene":
-        raw = {"kind": "scene", "scene": {**SCENE, "tolerance_deg": 40.0 / n}}
+        raw = {"kind": "scene", "scene": {**SCENE, "tolerance_deg": 40.0 / n, "reciprocal": reciprocal},
+               "shape": [n, n, phi_cells]}
     plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
     if problems:  # the dicts above are fixed; a problem here is a bug
         raise StudyError("; ".join(problems))
-    param = "auto" if raw["kind"] == "half_diff" else ("halfdiff3" if reciprocal else "halfdiff3u")
-    output = {"param": param, "shape": [n, n, phi_cells], "pose": "commanded", "table": f"{kind}-{n}"}
+    param = "auto" if raw["kind"] in ("half_diff", "scene") else ("halfdiff3" if reciprocal else "halfdiff3u")
+    shape = [] if raw["kind"] == "scene" else [n, n, phi_cells]
+    output = {"param": param, "shape": shape, "pose": "commanded", "table": f"{kind}-{n}"}
     return plan, output
 
 

@@ -1,4 +1,4 @@
-"""Adaptive refinement around a specular peak, and scene-driven plans (parser, coverage)."""
+"""Adaptive refinement around a specular peak, and the scene parser (coverage: test_gonio_scene_plan.py)."""
 
 from __future__ import annotations
 
@@ -6,15 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from gonio.errors import PlanError, SceneError
 from gonio.messages import Blind, Checkpoint, Measure
-from gonio.plans import RingGrid, adaptive_plan, cover, in_plane_segments, never_blind, run_offline, scene_plan
-from gonio.poses import directions, pose_distance
-from gonio.scene import parse_scene, queries
-from sim.geometry import reflect, spherical_to_cartesian
+from gonio.plans import adaptive_plan, in_plane_segments, never_blind, run_offline
+from gonio.poses import directions
+from gonio.scene import parse_scene
+from sim.geometry import reflect
 
 D = math.pi / 180.0
 WIDTH = 0.5 * D
@@ -98,26 +96,6 @@ SCENE = {
 }
 
 
-def test_scene_plan_needs_a_small_fraction_and_answers_every_query():
-    scene = parse_scene(SCENE)
-    cov = cover(scene)
-    assert len(cov.queries) > 3000
-    assert cov.fraction < 0.05
-    assert np.all(pose_distance(cov.queries, cov.poses[cov.answer]) <= scene.tolerance)
-    msgs, measured = run_offline(scene_plan(SCENE, blind_reason=never_blind), lambda p: [1.0])
-    assert len(measured.poses) == len(cov.poses)
-
-
-def test_scene_without_isotropy_answers_the_raw_queries():
-    spec = dict(SCENE, isotropic=False, tolerance_deg=4.0)
-    scene = parse_scene(spec)
-    cov = cover(scene)
-    raw = queries(scene)
-    np.testing.assert_array_equal(cov.queries, raw)
-    assert np.all(pose_distance(raw, cov.poses[cov.answer]) <= scene.tolerance)
-    assert cov.fraction < 0.01
-
-
 def test_scene_parser_reports_every_problem_with_its_key_path():
     bad = {
         "tolerance_deg": 100,
@@ -136,18 +114,6 @@ def test_scene_parser_reports_every_problem_with_its_key_path():
         parse_scene(dict(SCENE, lights=[]))
     with pytest.raises(SceneError, match=r"scene.camera: is required"):
         parse_scene({k: v for k, v in SCENE.items() if k != "camera"})
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.floats(0.2, 10.0), st.floats(0.0, math.pi / 2), st.floats(0.0, 2 * math.pi))
-def test_ring_grid_cell_centre_is_within_tolerance(tol_deg, theta, phi):
-    grid = RingGrid(tol_deg * D)
-    ring, cell = grid.cells(np.array([theta]), np.array([phi]))
-    tc, pc = grid.centres(ring, cell)
-    w = spherical_to_cartesian(theta, phi)
-    c = spherical_to_cartesian(tc[0], pc[0])
-    assert math.acos(min(1.0, float(np.dot(w, c)))) <= tol_deg * D + 1e-12
-    assert grid.step <= tol_deg * D
 
 
 @pytest.mark.parametrize("module", ["gonio.scene", "gonio.plans", "gonio.schedule"])

@@ -15,7 +15,7 @@ from gonio.campaign import run_campaign
 from gonio.campaign.plan import calibrated_rows, calibration_groups
 from gonio.schedule.motion import MotionModel
 from gonio.plans import Symmetry, cover, expected_count
-from gonio.poses import directions, pose_distance
+from gonio.poses import directions
 from gonio.scene import parse_scene
 from gonio_campaign_helpers import error_bound, make_campaign, watchdog  # noqa: F401
 from sim.instrument import InstrumentConfig
@@ -183,25 +183,28 @@ def test_reductions_drop_readings_by_the_burnside_factor(tmp_path):
     assert red.error <= full.error + slack, (red.error, full.error, slack)
 
 
-def test_scene_plan_covers_every_query_within_tolerance(tmp_path):
-    """A scene needs a small fraction of the grid, and every query has a reading within τ."""
-    scene = {"tolerance_deg": 6.0, "isotropic": True, "reciprocal": True, "camera": {"position": [0.0, 0.0, 5.0]},
+def test_scene_plan_measures_the_corners_of_every_query_through_the_pty(tmp_path):
+    """Through the pty drivers a scene campaign measures the interpolation corners of its
+    queries (those the instrument can take), and its table is valid exactly there."""
+    from sim.instrument import reachable
+    from tables.support import support
+
+    scene = {"tolerance_deg": 8.0, "isotropic": True, "reciprocal": True, "camera": {"position": [0.0, 0.0, 5.0]},
              "lights": [{"position": [3.0, 0.0, 4.0]}], "objects": [{"shape": "sphere", "samples": 300}]}
     campaign = make_campaign(tmp_path, "scene", plan={"kind": "scene", "scene": scene})
     coverage = cover(parse_scene(scene))
     assert coverage.fraction < 0.1
     summary = run_campaign(campaign, progress=False)
-    rows = _rows(campaign.output)
-    meas = rows[(rows["flags"] & (FLAG_CALIBRATION | FLAG_BLIND)) == 0]
-    assert summary.readings + sum(summary.blind.values()) - summary.blind.get("refused", 0) == len(coverage.poses)
-    # every query whose answering pose the instrument can take is answered within τ
-    d = pose_distance(coverage.queries[:, None, :], meas["commanded"][None, :, :])
-    nearest = np.min(d, axis=1)
-    from sim.instrument import reachable
-
-    ok = reachable(coverage.poses[coverage.answer])
-    assert np.all(nearest[ok] <= coverage.tolerance + 1e-9)
-    assert np.count_nonzero(ok) >= 0.8 * len(ok)
+    ok = reachable(coverage.poses)
+    assert summary.readings == int(ok.sum())
+    table = tables.open(campaign.output)["measured"]
+    assert table.param.shape == coverage.param.shape
+    np.testing.assert_array_equal(np.flatnonzero(np.asarray(table.mask).reshape(-1)), np.sort(coverage.cells[ok]))
+    wi, wo = directions(coverage.queries)
+    full = np.all(coverage.corners >= 0, axis=1) & np.all(ok[np.maximum(coverage.corners, 0)], axis=1)
+    np.testing.assert_array_equal(support(table, wi, wo).measured, full)
+    f, g = campaign.sample.eval(wi, wo), table.eval(wi, wo)
+    assert cosine_weighted_rel_rmse(f[full], g[full], wi[full, 2]) < 0.02
     assert summary.reading_error < 0.02
 
 
