@@ -164,7 +164,8 @@ def test_cli_help_and_exit_statuses(tmp_path, capsys):
 def test_every_plan_kind_builds_a_campaign_plan():
     for kind in PRESETS["small"]["plans"]:
         plan, output = campaign_plan(kind, 4)
-        assert plan["kind"] in ("half_diff", "adaptive", "scene") and output["shape"] == [4, 4, 8]
+        shape = plan["shape"] if kind == "scene" else output["shape"]  # a scene plan measures its own layout
+        assert plan["kind"] in ("half_diff", "adaptive", "scene") and shape == [4, 4, 8]
 
 
 @pytest.mark.skipif(not (RGL / "colodur_napoli_4f_rgb.bsdf").is_file(), reason="RGL data not present")
