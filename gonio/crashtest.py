@@ -97,8 +97,11 @@ def shrunk_example(example: str, sizes: dict[str, int], folder: pathlib.Path) ->
     return folder / example
 
 
-def _child(argv: list[str], workdir: pathlib.Path) -> int:
-    """Fork a child that runs ``gonio`` with ``argv`` in ``workdir``; returns its pid."""
+def _child(argv: list[str], workdir: pathlib.Path, log: str | None = None) -> int:
+    """Fork a child that runs ``gonio`` with ``argv`` in ``workdir``; returns its pid.
+
+    Its output goes to ``workdir / log`` when given (read back when it fails), else nowhere.
+    """
     pid = os.fork()
     if pid:
         return pid
@@ -106,9 +109,9 @@ def _child(argv: list[str], workdir: pathlib.Path) -> int:
     try:
         os.chdir(workdir)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 1)
-        os.dup2(null, 2)
+        sink = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644) if log else os.open(os.devnull, os.O_WRONLY)
+        os.dup2(sink, 1)
+        os.dup2(sink, 2)
         from gonio.cli import main
 
         code = main(argv)
@@ -335,12 +338,14 @@ def _resume_all(jobs: list, name: str, output: str, table: str, reference, paral
     """``gonio run --resume`` every killed run (``parallel`` at a time) and compare it."""
     while jobs:
         batch, jobs = jobs[:parallel], jobs[parallel:]
-        pids = [(_child(["run", name, "--resume"], slot.workdir), slot, outcome) for slot, outcome in batch]
+        pids = [(_child(["run", name, "--resume"], slot.workdir, "resume.log"), slot, outcome)
+                for slot, outcome in batch]
         for pid, slot, outcome in pids:
             code = _wait(pid, timeout_s)
             outcome.resumed = code == 0
             if not outcome.resumed:
-                outcome.problem = f"--resume exited {code}"
+                said = (slot.workdir / "resume.log").read_text(errors="replace")[-1500:]
+                outcome.problem = f"--resume exited {code}: {said}"
                 continue
             outcome.problem = same(reference, _snapshot(slot.workdir / output, table))
             outcome.identical = not outcome.problem
