@@ -164,26 +164,26 @@ def names(path: str | os.PathLike, root: str = WARPED) -> list[str]:
         return sorted(f.get(root, {}))
 
 
-def load_warped(path: str | os.PathLike, name: str | None = None) -> WarpedTable:
-    """The warped table ``name`` (default: the only or first one) of a campaign or table file."""
+def _load_first(path: str | os.PathLike, root: str, name: str | None, read: Any, missing: str) -> Any:
+    """``read(f, name)`` of the group ``/root/name`` (default: the first one) of a file."""
     p = os.fspath(path)
     with open_read(p) as f:
-        with guarded(p, f"/{WARPED}"):
-            have = sorted(f.get(WARPED, {}))
+        with guarded(p, f"/{root}"):
+            have = sorted(f.get(root, {}))
         if not have:
-            raise StoreError(p, f"/{WARPED}", "the file holds no warped table (a warped campaign writes one)")
-        return read_warped_group(f, name if name is not None else have[0])
+            raise StoreError(p, f"/{root}", missing)
+        return read(f, name if name is not None else have[0])
+
+
+def load_warped(path: str | os.PathLike, name: str | None = None) -> WarpedTable:
+    """The warped table ``name`` (default: the only or first one) of a campaign or table file."""
+    return _load_first(path, WARPED, name, read_warped_group,
+                       "the file holds no warped table (a warped campaign writes one)")
 
 
 def load_ndf(path: str | os.PathLike, name: str | None = None) -> RetroNDF:
     """The recovered NDF ``name`` (default: the first one) of a campaign file."""
-    p = os.fspath(path)
-    with open_read(p) as f:
-        with guarded(p, f"/{NDF}"):
-            have = sorted(f.get(NDF, {}))
-        if not have:
-            raise StoreError(p, f"/{NDF}", "the file holds no recovered NDF")
-        return read_ndf_group(f, name if name is not None else have[0])
+    return _load_first(path, NDF, name, read_ndf_group, "the file holds no recovered NDF")
 
 
 __all__ = ["write_warped_group", "read_warped_group", "write_ndf_group", "read_ndf_group", "load_warped", "load_ndf",
