@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.brdf.base import as_directions
-from tables.interpolate import locate_axis, nearest_valid_index
+from tables.interpolate import locate_axis
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ def support(table: Any, wi: ArrayLike, wo: ArrayLike) -> Support:
     rows = table.param.coords(wi_r, wo_r)
     node = nearest_nodes(table.param.axes, rows)
     flat = np.ravel_multi_index(tuple(node.T), table.param.shape)
-    valid = np.unravel_index(nearest_valid_index(table.mask)[flat], table.param.shape)
+    valid = np.unravel_index(table.nearest_valid_cells()[flat], table.param.shape)
     coords = np.stack([a.nodes[i] for a, i in zip(table.param.axes, valid)], axis=-1)
     node_wi, node_wo = table.param.directions(coords)
     distance = np.maximum(_angle_deg(wi_r, node_wi), _angle_deg(wo_r, node_wo))

@@ -25,6 +25,7 @@ from tables.interpolate import (
 )
 from tables.param import Parameterization
 from tables.precision import DEFAULT_DTYPE, kept_dtype, value_dtype
+from tables.support import nearest_nodes
 
 
 def _as_values(values: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
@@ -247,19 +248,16 @@ class Table(BRDF):
             rows[:, 0] = lo + np.mod(rows[:, 0] - lo, a0.period)
         return Axis(a0.name, np.array([lo, hi])), rows, [i0, i1]
 
-    def _nearest_valid_values(self, rows: NDArray) -> NDArray[np.float64]:
-        """Value of the valid cell nearest (index space) to the nearest node of each row."""
+    def nearest_valid_cells(self) -> NDArray[np.int64]:
+        """For every cell (flat index), the flat index of the nearest valid one (computed once)."""
         if self._fallback is None:
             self._fallback = nearest_valid_index(self.mask)
-        node = np.zeros(rows.shape[0], dtype=np.int64)
-        for d, a in enumerate(self.param.axes):
-            x = np.nan_to_num(rows[:, d], nan=a.nodes[0], posinf=a.nodes[-1], neginf=a.nodes[0])
-            if a.period > 0.0:
-                x = a.nodes[0] + np.mod(x - a.nodes[0], a.period)
-            i = np.clip(np.searchsorted(a.nodes, x), 1, max(a.size - 1, 1))
-            i = np.where(np.abs(x - a.nodes[i - 1]) <= np.abs(a.nodes[np.minimum(i, a.size - 1)] - x), i - 1, i)
-            node += np.clip(i, 0, a.size - 1) * int(self._grid.stride[d])
-        cells = self._fallback[node]
+        return self._fallback
+
+    def _nearest_valid_values(self, rows: NDArray) -> NDArray[np.float64]:
+        """Value of the valid cell nearest (index space) to the nearest node of each row."""
+        node = nearest_nodes(self.param.axes, rows) @ np.asarray(self._grid.stride, dtype=np.int64)
+        cells = self.nearest_valid_cells()[node]
         if self.is_lazy:
             return self.values.read_cells(cells)
         return self.values.reshape(-1, self.channels)[cells]
