@@ -87,6 +87,30 @@ def from_directions(wi: ArrayLike, wo: ArrayLike) -> Array:
     return np.stack(np.broadcast_arrays(t_i, p_i, t_o, p_o), axis=-1)
 
 
+def unique_poses(poses: ArrayLike, resolution: float = 1e-9) -> tuple[Array, NDArray[np.intp]]:
+    """The distinct poses of ``poses`` (N, 4), in order of first occurrence, and each row's one.
+
+    Poses are the same when their angles agree to ``resolution`` (rad) after folding φ into
+    [0, 2π), with φ ignored on a pole (θ = 0: one direction whatever its azimuth).
+
+    Returns
+    -------
+    unique : ndarray, shape (M, 4)
+    inverse : ndarray of int, shape (N,)
+        ``unique[inverse] == poses`` up to the pole's azimuth.
+    """
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 4)
+    key = np.rint(p / resolution).astype(np.int64)
+    turn = int(round(TWO_PI / resolution))
+    for t, f in ((0, 1), (2, 3)):
+        key[:, f] = np.where(key[:, t] == 0, 0, key[:, f] % turn)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return p[first[order]], rank[inverse.reshape(-1)]
+
+
 def angle_between(a: ArrayLike, b: ArrayLike) -> Array:
     """Angle (rad) between unit vectors ``(..., 3)``, as atan2(|a × b|, a·b) (exact near 0)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)

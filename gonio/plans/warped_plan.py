@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from gonio.errors import NDFRecoveryError, NoLobeError, PlanError
 from gonio.messages import Calibrate, Message
 from gonio.plans.core import BlindReason, Measured, Order, make_context, measure_batch, split_batches
-from gonio.poses import Pose, from_directions
+from gonio.poses import Pose, from_directions, unique_poses
 from sim.instrument.config import InstrumentConfig
 from tables import _warped_kernels as wk
 from tables.retro import NDFError, RetroNDF, lobe_peak, ndf_from_retro, retro_g, split_directions, unique_nodes
@@ -236,14 +236,8 @@ def warped_poses(grid: WarpGrid) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     wi, wo, _ = grid.nodes()
     up = wo[..., 2] > 0.0
     flat = np.flatnonzero(up.reshape(-1))
-    every = from_directions(wi.reshape(-1, 3)[flat], wo.reshape(-1, 3)[flat])
-    key = np.rint(every / 1e-9).astype(np.int64)
-    key[:, 3] = np.where(key[:, 2] == 0, 0, key[:, 3] % int(round(2 * math.pi / 1e-9)))  # φ is 0 on the pole
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return every[first[order]], flat, rank[inverse.reshape(-1)], up
+    poses, pose_of = unique_poses(from_directions(wi.reshape(-1, 3)[flat], wo.reshape(-1, 3)[flat]))
+    return poses, flat, pose_of, up
 
 
 def warped_plan(theta_i: ArrayLike, resolution: int = 16, *, vndf_resolution: int = 64, n_theta_h: int = 32,
