@@ -31,42 +31,24 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError, TableError
+from tables.h5groups import int_attr, load_first, new_group, put_array, read_array, str_attr
 from tables.h5safe import guarded, json_attr, open_read
 from tables.h5tables import MAX_CHANNELS, software_version
 from tables.retro import RetroNDF
 from tables.warped import WarpedTable, WarpGrid
 
 WARPED, NDF = "warped", "ndf"
-#: Largest array a reader accepts from a file (elements), bounding what a file can make it allocate.
-MAX_ELEMENTS = 1 << 28
-
-
-def _group(f: h5py.File, root: str, name: str) -> h5py.Group:
-    if not name or "/" in name:
-        raise StoreError(f.filename, f"/{root}", f"name must be non-empty without '/': {name!r}")
-    r = f.require_group(root)
-    if name in r:
-        del r[name]
-    return r.create_group(name)
-
-
-def _put(g: h5py.Group, key: str, a: np.ndarray, dtype: str = "<f8") -> None:
-    arr = np.ascontiguousarray(a, dtype=dtype)
-    opts = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True) if arr.size > 1 else {}
-    g.create_dataset(key, data=arr, **opts)
-
-
 def write_warped_group(f: h5py.File, table: WarpedTable, name: str,
                        provenance: Mapping[str, Any] | None = None) -> str:
     """Write ``table`` to ``/warped/<name>`` of an open file; returns the group path."""
     if not isinstance(table, WarpedTable):
         raise StoreError(f.filename, f"/{WARPED}/{name}", f"expected a WarpedTable; got {type(table).__name__}")
-    g, grid = _group(f, WARPED, name), table.grid
+    g, grid = new_group(f, WARPED, name), table.grid
     for key, a in (("theta_i", grid.theta_i), ("phi_i", grid.phi_i), ("ndf", grid.ndf), ("sigma", grid.sigma),
                    ("vndf", grid.vndf), ("values", table.values), ("luminance", table.luminance)):
-        _put(g, key, a)
-    _put(g, "valid", table.valid, "u1")
-    _put(g, "filled", table.filled, "u1")
+        put_array(g, key, a)
+    put_array(g, "valid", table.valid, "u1")
+    put_array(g, "filled", table.filled, "u1")
     g.attrs.update({
         "kind": WARPED, "jacobian": int(table.jacobian), "channels": table.channels,
         "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "description": table.description,
@@ -76,29 +58,6 @@ def write_warped_group(f: h5py.File, table: WarpedTable, name: str,
     return g.name
 
 
-def _array(path: str, g: h5py.Group, key: str, ndim: int, kind: str = "f") -> np.ndarray:
-    where = f"{g.name}/{key}"
-    ds = g.get(key)
-    if not isinstance(ds, h5py.Dataset):
-        raise StoreError(path, where, "missing")
-    if ds.ndim != ndim or ds.dtype.kind not in kind or ds.size > MAX_ELEMENTS:
-        raise StoreError(path, where, f"expected a {ndim}-D array of kind {kind!r} (<= {MAX_ELEMENTS} elements); "
-                         f"got {ds.dtype} {ds.shape}")
-    return ds[...]
-
-
-def _int_attr(path: str, g: h5py.Group, key: str) -> int:
-    val = g.attrs.get(key)
-    if isinstance(val, (bool, np.bool_)) or not isinstance(val, (int, np.integer)):
-        raise StoreError(path, f"{g.name}@{key}", f"must be an integer; got {type(val).__name__}")
-    return int(val)
-
-
-def _str_attr(g: h5py.Group, key: str) -> str:
-    val = g.attrs.get(key, "")
-    return val.decode("utf-8", "replace") if isinstance(val, bytes) else str(val)
-
-
 def read_warped_group(f: h5py.File, name: str) -> WarpedTable:
     """Read and validate ``/warped/<name>`` of an open file (StoreError on any problem)."""
     path, where = f.filename, f"/{WARPED}/{name}"
@@ -106,20 +65,20 @@ def read_warped_group(f: h5py.File, name: str) -> WarpedTable:
         if where not in f:
             raise StoreError(path, where, f"no such warped table; have {sorted(f.get(WARPED, {}))}")
         g = f[where]
-        channels = _int_attr(path, g, "channels")
+        channels = int_attr(path, g, "channels")
         if not 1 <= channels <= MAX_CHANNELS:
             raise StoreError(path, f"{where}@channels", f"must be in [1, {MAX_CHANNELS}]; got {channels}")
-        values = _array(path, g, "values", 5)
-        vndf = _array(path, g, "vndf", 4)
-        valid, filled = _array(path, g, "valid", 4, "ub"), _array(path, g, "filled", 4, "ub")
+        values = read_array(path, g, "values", 5)
+        vndf = read_array(path, g, "vndf", 4)
+        valid, filled = read_array(path, g, "valid", 4, "ub"), read_array(path, g, "filled", 4, "ub")
         wl = np.asarray(g.attrs.get("wavelengths_nm", []), dtype=float)
         try:
-            grid = WarpGrid(_array(path, g, "theta_i", 1), _array(path, g, "phi_i", 1), _array(path, g, "ndf", 2),
-                            _array(path, g, "sigma", 2), vndf, values.shape[3:])
-            return WarpedTable(grid, values, jacobian=bool(_int_attr(path, g, "jacobian")),
-                               luminance=_array(path, g, "luminance", 4), valid=valid.astype(bool),
+            grid = WarpGrid(read_array(path, g, "theta_i", 1), read_array(path, g, "phi_i", 1),
+                            read_array(path, g, "ndf", 2), read_array(path, g, "sigma", 2), vndf, values.shape[3:])
+            return WarpedTable(grid, values, jacobian=bool(int_attr(path, g, "jacobian")),
+                               luminance=read_array(path, g, "luminance", 4), valid=valid.astype(bool),
                                filled=filled.astype(bool), wavelengths_nm=tuple(wl) if wl.size else None,
-                               description=_str_attr(g, "description"),
+                               description=str_attr(g, "description"),
                                provenance=json_attr(path, g, "provenance_json"))
         except (GridError, TableError) as exc:
             raise StoreError(path, where, str(exc)) from None
@@ -127,11 +86,11 @@ def read_warped_group(f: h5py.File, name: str) -> WarpedTable:
 
 def write_ndf_group(f: h5py.File, result: RetroNDF, name: str, provenance: Mapping[str, Any] | None = None) -> str:
     """Write a recovered NDF to ``/ndf/<name>`` of an open file; returns the group path."""
-    g = _group(f, NDF, name)
+    g = new_group(f, NDF, name)
     for key, a in (("ndf", result.ndf), ("sigma", result.sigma), ("g", result.g)):
-        _put(g, key, a)
-    _put(g, "measured", result.measured, "u1")
-    _put(g, "filled", result.filled, "u1")
+        put_array(g, key, a)
+    put_array(g, "measured", result.measured, "u1")
+    put_array(g, "filled", result.filled, "u1")
     g.attrs.update({"kind": NDF, "offset": float(result.offset), "iterations": int(result.iterations),
                     "residual": float(result.residual), "converged": int(result.converged),
                     "provenance_json": json.dumps(dict(provenance or {}), sort_keys=True, default=str),
@@ -146,15 +105,15 @@ def read_ndf_group(f: h5py.File, name: str) -> RetroNDF:
         if where not in f:
             raise StoreError(path, where, f"no such NDF; have {sorted(f.get(NDF, {}))}")
         g = f[where]
-        ndf = _array(path, g, "ndf", 2)
-        arrays = {k: _array(path, g, k, 2, "ub" if k in ("measured", "filled") else "f")
+        ndf = read_array(path, g, "ndf", 2)
+        arrays = {k: read_array(path, g, k, 2, "ub" if k in ("measured", "filled") else "f")
                   for k in ("sigma", "g", "measured", "filled")}
         if any(arrays[k].shape != ndf.shape for k in ("g", "measured", "filled")):
             raise StoreError(path, where, f"g, measured and filled must have the NDF's shape {ndf.shape}")
         return RetroNDF(ndf, arrays["sigma"], arrays["g"], arrays["measured"].astype(bool),
                         arrays["filled"].astype(bool), float(g.attrs.get("offset", np.nan)),
-                        _int_attr(path, g, "iterations"), float(g.attrs.get("residual", np.nan)),
-                        bool(_int_attr(path, g, "converged")))
+                        int_attr(path, g, "iterations"), float(g.attrs.get("residual", np.nan)),
+                        bool(int_attr(path, g, "converged")))
 
 
 def names(path: str | os.PathLike, root: str = WARPED) -> list[str]:
@@ -164,26 +123,15 @@ def names(path: str | os.PathLike, root: str = WARPED) -> list[str]:
         return sorted(f.get(root, {}))
 
 
-def _load_first(path: str | os.PathLike, root: str, name: str | None, read: Any, missing: str) -> Any:
-    """``read(f, name)`` of the group ``/root/name`` (default: the first one) of a file."""
-    p = os.fspath(path)
-    with open_read(p) as f:
-        with guarded(p, f"/{root}"):
-            have = sorted(f.get(root, {}))
-        if not have:
-            raise StoreError(p, f"/{root}", missing)
-        return read(f, name if name is not None else have[0])
-
-
 def load_warped(path: str | os.PathLike, name: str | None = None) -> WarpedTable:
     """The warped table ``name`` (default: the only or first one) of a campaign or table file."""
-    return _load_first(path, WARPED, name, read_warped_group,
+    return load_first(path, WARPED, name, read_warped_group,
                        "the file holds no warped table (a warped campaign writes one)")
 
 
 def load_ndf(path: str | os.PathLike, name: str | None = None) -> RetroNDF:
     """The recovered NDF ``name`` (default: the first one) of a campaign file."""
-    return _load_first(path, NDF, name, read_ndf_group, "the file holds no recovered NDF")
+    return load_first(path, NDF, name, read_ndf_group, "the file holds no recovered NDF")
 
 
 __all__ = ["write_warped_group", "read_warped_group", "write_ndf_group", "read_ndf_group", "load_warped", "load_ndf",
