@@ -258,7 +258,9 @@ class CampaignStore:
         """Write a gridded :class:`tables.Table` under ``/tables/<name>``; returns the HDF5 path.
 
         A :class:`tables.warped.WarpedTable` goes to ``/warped/<name>`` and a recovered NDF
-        (:class:`tables.retro.RetroNDF`) to ``/ndf/<name>`` (:mod:`tables.h5warped`), the same way.
+        (:class:`tables.retro.RetroNDF`) to ``/ndf/<name>`` (:mod:`tables.h5warped`), and a
+        :class:`tables.refined.RefinedTable` to ``/refined/<name>`` (:mod:`tables.h5refined`),
+        the same way.
 
         The file is closed, copied, the table written into the copy, and the copy renamed
         over the original: a kill at any moment leaves the file as it was or with the whole
@@ -298,11 +300,16 @@ class CampaignStore:
 
 
 def _write_group(f: h5py.File, table: Any, name: str | None, filter: str, extra: Mapping[str, Any]) -> str:
-    """``write_table_group``, or the :mod:`tables.h5warped` writer of a warped table or an NDF."""
+    """``write_table_group``, or the :mod:`tables.h5warped` writer of a warped table or an NDF,
+    or the :mod:`tables.h5refined` one of a refined table."""
+    from tables.h5refined import write_refined_group
     from tables.h5warped import write_ndf_group, write_warped_group
+    from tables.refined import RefinedTable
     from tables.retro import RetroNDF
     from tables.warped import WarpedTable
 
+    if isinstance(table, RefinedTable):
+        return write_refined_group(f, table, name or table.name, extra)
     if isinstance(table, WarpedTable):
         return write_warped_group(f, table, name or "measured", extra)
     if isinstance(table, RetroNDF):
