@@ -13,7 +13,7 @@ settings, the calibration and the output file::
     [sample]                     # any sample spec (shared/DESIGN.md); required for the mock,
     model = "microfacet"         # optional with real ports (then the ground truth of the error)
     [plan]
-    kind = "half_diff"           # | "grid" | "in_plane" | "adaptive" | "scene" | "retro_ndf" | "warped"
+    kind = "half_diff"           # | "grid" | "in_plane" | "adaptive" | "scene" | "retro_ndf" | "warped" | "refine"
     [detector]
     integration_time_s = 0.05
     gain_range = "auto"
@@ -38,6 +38,7 @@ from typing import Any, Mapping
 
 from gonio.errors import CampaignFileError, SceneError
 from gonio.schema import Field, Table, check
+from gonio.campaign.refine import REFINE_KEYS
 from gonio.campaign.warped import RETRO_KEYS, WARPED_KEYS
 
 DEG = math.pi / 180.0
@@ -86,6 +87,7 @@ PLAN_KINDS: dict[str, dict[str, Any]] = {
                              doc="cells of the scene's half/diff table ([] = from tolerance_deg)")},
     "retro_ndf": RETRO_KEYS,
     "warped": WARPED_KEYS,
+    "refine": REFINE_KEYS,
 }
 SCHEMA = {
     "name": Field(str, default="", doc="a title for the summary"),
@@ -302,6 +304,11 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
     sample = _sample(spec, base, problems)
     if spec.get("plan", {}).get("kind") == "half_diff":
         problems += _reciprocity_problems(spec["plan"], sample, f"{ROOT}.plan.reciprocal")
+    if spec.get("plan", {}).get("kind") == "refine" and not problems:
+        from gonio.campaign.refine import layout_of, plan_problems as refine_problems
+
+        problems += refine_problems(spec["plan"], sample, f"{ROOT}.plan")
+        spec["plan"]["layout"] = layout_of(spec["plan"], sample).name
     if spec.get("plan", {}).get("kind") in ("retro_ndf", "warped") and not problems:
         from gonio.campaign.warped import plan_problems
 

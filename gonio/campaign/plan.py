@@ -73,11 +73,15 @@ def build_plan(plan: Mapping[str, Any], order: Any = None, blind_reason: Any = N
         from gonio.campaign.warped import build
 
         return build(plan, **opts)
+    if kind == "refine":
+        from gonio.campaign.refine import build as build_refine
+
+        return build_refine(plan, **opts)
     raise ValueError(f"unknown plan kind {kind!r}")  # the schema rules this out
 
 
 #: Plan kinds whose poses depend on the readings: no dry run can count them.
-ADAPTIVE_KINDS = ("adaptive", "warped")
+ADAPTIVE_KINDS = ("adaptive", "warped", "refine")
 
 
 def dry_run(plan: Mapping[str, Any]) -> tuple[int, dict[str, int]] | None:

@@ -41,7 +41,7 @@ class Summary:
     recoveries: dict[str, int] = field(default_factory=dict)
     paused: bool = False
     filled_cells: int = 0
-    group: str = "tables"  #: where the table is: /tables (grids), /warped or /ndf
+    group: str = "tables"  #: where the table is: /tables (grids), /warped, /ndf or /refined
     error_at: str = "at its valid nodes"  #: where the table's error was taken
     notes: list[str] = field(default_factory=list)  #: plan-specific lines (e.g. the NDF's error)
     campaign_file: str = ""  #: the campaign file (named in the resume hint)
@@ -95,8 +95,9 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
     """Grid the readings into the campaign's table, write it (and the EXR preview), and
     record cells and the error against the simulated sample in ``summary``.
 
-    ``retro_ndf`` and ``warped`` plans build their result from the plan's return value
-    (:mod:`gonio.campaign.warped_finish`) instead of gridding."""
+    ``retro_ndf``, ``warped`` and ``refine`` plans build their result from the plan's return
+    value (:mod:`gonio.campaign.warped_finish`, :mod:`gonio.campaign.refine`) instead of
+    gridding."""
     if log.store is None or not len(usable(rows)):
         raise NothingMeasuredError(f"the campaign took no usable reading ({summary.readings} logged, blind: "
                                    f"{', '.join(f'{k} {v}' for k, v in sorted(summary.blind.items())) or 'none'}); "
@@ -106,6 +107,11 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
         from gonio.campaign.warped_finish import finish_warped
 
         finish_warped(summary, campaign, log, rows, ref, wavelengths, result)
+        return
+    if spec["plan"]["kind"] == "refine":
+        from gonio.campaign.refine import finish_refined
+
+        finish_refined(summary, campaign, log, rows, ref, wavelengths, result)
         return
     table = grid_readings(rows, spec["plan"], spec["output"], ref, wavelengths)
     table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})

@@ -10,7 +10,8 @@ readout of every reading, and the Spectralon calibration the plan asks for first
 (:func:`sim.instrument.calibrate`, the runner's two repeats per pose), from the homed
 instrument (the first move included, homing and lamp warm-up not) to the end of the last
 integration, as the runner ends it.  Readings are calibrated and
-gridded by :func:`gonio.campaign.plan.grid_readings`, as at the end of a campaign.
+gridded by :func:`gonio.campaign.plan.grid_readings`, as at the end of a campaign (a
+``refine`` plan builds its table itself).
 
 Plans whose poses do not depend on the readings are measured in one
 :meth:`~sim.instrument.VirtualInstrument.measure_batch` call (bit-identical to measuring
@@ -27,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gonio import messages as msgs
-from gonio.campaign.plan import build_plan, grid_readings
+from gonio.campaign.plan import ADAPTIVE_KINDS, build_plan, grid_readings
 from gonio.mockrig import instrument_config
 from gonio.schedule.motion import MotionModel
 from gonio.schedule import Scheduler
@@ -47,8 +48,9 @@ class Acquisition:
 
     Attributes
     ----------
-    table : Table
-        The gridded, calibrated table (``output`` param of the plan).
+    table : Table or RefinedTable
+        The gridded, calibrated table (``output`` param of the plan); a ``refine`` plan's
+        own :class:`~tables.refined.RefinedTable`.
     readings : int
         Measurement readings (calibration readings not counted).
     instrument_s : float
@@ -59,7 +61,7 @@ class Acquisition:
         Wall seconds of planning, scheduling, simulated measuring and gridding.
     """
 
-    table: Table
+    table: Any
     readings: int
     instrument_s: float
     motion_s: float
@@ -118,8 +120,9 @@ class _Driver:
         return rows
 
 
-def _drive(plan: Any, driver: _Driver, adaptive: bool) -> None:
-    """Run ``plan``: each reading answered at once (adaptive) or all poses in one batch."""
+def _drive(plan: Any, driver: _Driver, adaptive: bool) -> Any:
+    """Run ``plan``: each reading answered at once (adaptive) or all poses in one batch;
+    returns the plan's return value."""
     pending: list[tuple[float, ...]] = []
     reply: Any = None
     try:
@@ -132,10 +135,11 @@ def _drive(plan: Any, driver: _Driver, adaptive: bool) -> None:
                 reply = driver.measure(np.asarray(msg.pose, dtype=np.float64)[None])[0]
             elif isinstance(msg, msgs.Measure):
                 pending.append(tuple(msg.pose))
-    except StopIteration:
-        pass
+    except StopIteration as stop:
+        result = stop.value
     if pending:
         driver.measure(np.asarray(pending, dtype=np.float64))
+    return result
 
 
 def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], integration_s: float,
@@ -158,11 +162,11 @@ def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], int
     model = MotionModel.from_config(inst.config)
     t0 = inst.now
     driver = _Driver(inst)
-    _drive(build_plan(plan, Scheduler(model, budget_s=None)), driver, plan["kind"] == "adaptive")
+    result = _drive(build_plan(plan, Scheduler(model, budget_s=None)), driver, plan["kind"] in ADAPTIVE_KINDS)
     rows = driver.rows()
     instrument_s = float(rows["t_instrument"][-1]) + integration_s - t0
     motion_s = model.path_time(rows["commanded"])
-    table = grid_readings(rows, plan, output)
+    table = result.table if plan["kind"] == "refine" else grid_readings(rows, plan, output)
     return Acquisition(table, len(rows), instrument_s, motion_s, time.perf_counter() - wall0)
 
 
