@@ -35,6 +35,7 @@ import signal
 import subprocess
 import sys
 import time
+import traceback
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -100,7 +101,9 @@ def shrunk_example(example: str, sizes: dict[str, int], folder: pathlib.Path) ->
 def _child(argv: list[str], workdir: pathlib.Path, log: str | None = None) -> int:
     """Fork a child that runs ``gonio`` with ``argv`` in ``workdir``; returns its pid.
 
-    Its output goes to ``workdir / log`` when given (read back when it fails), else nowhere.
+    Its output goes to ``workdir / log`` when given (read back when it fails), else nowhere;
+    an exception that ``gonio``'s own handler does not turn into an exit status has its
+    traceback printed there (the child's ``os._exit`` would otherwise swallow it) and exits 1.
     """
     pid = os.fork()
     if pid:
@@ -115,7 +118,11 @@ def _child(argv: list[str], workdir: pathlib.Path, log: str | None = None) -> in
         from gonio.cli import main
 
         code = main(argv)
+    except BaseException:  # noqa: BLE001 - os._exit below would swallow the traceback: print it
+        traceback.print_exc()
     finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
         os._exit(code)
 
 
