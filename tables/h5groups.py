@@ -65,6 +65,13 @@ def str_attr(g: h5py.Group, key: str) -> str:
     return val.decode("utf-8", "replace") if isinstance(val, bytes) else str(val)
 
 
+def names(path: str | os.PathLike, root: str) -> list[str]:
+    """Names of the groups under ``/root`` (``"warped"``, ``"ndf"``, ``"refined"``) of a file, sorted."""
+    p = os.fspath(path)
+    with open_read(p) as f, guarded(p, f"/{root}"):
+        return sorted(f.get(root, {}))
+
+
 def load_first(path: str | os.PathLike, root: str, name: str | None, read: Callable[[h5py.File, str], Any],
                missing: str) -> Any:
     """``read(f, name)`` of the group ``/root/name`` of a file (default: its first one);
@@ -78,4 +85,4 @@ def load_first(path: str | os.PathLike, root: str, name: str | None, read: Calla
         return read(f, name if name is not None else have[0])
 
 
-__all__ = ["load_first", "new_group", "put_array", "read_array", "int_attr", "str_attr", "MAX_ELEMENTS"]
+__all__ = ["load_first", "names", "new_group", "put_array", "read_array", "int_attr", "str_attr", "MAX_ELEMENTS"]

@@ -31,8 +31,8 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError, TableError
-from tables.h5groups import int_attr, load_first, new_group, put_array, read_array, str_attr
-from tables.h5safe import guarded, json_attr, open_read
+from tables.h5groups import int_attr, load_first, names, new_group, put_array, read_array, str_attr
+from tables.h5safe import guarded, json_attr
 from tables.h5tables import MAX_CHANNELS, software_version
 from tables.retro import RetroNDF
 from tables.warped import WarpedTable, WarpGrid
@@ -114,13 +114,6 @@ def read_ndf_group(f: h5py.File, name: str) -> RetroNDF:
                         arrays["filled"].astype(bool), float(g.attrs.get("offset", np.nan)),
                         int_attr(path, g, "iterations"), float(g.attrs.get("residual", np.nan)),
                         bool(int_attr(path, g, "converged")))
-
-
-def names(path: str | os.PathLike, root: str = WARPED) -> list[str]:
-    """Names under ``/warped`` (or ``/ndf``) of a file."""
-    p = os.fspath(path)
-    with open_read(p) as f, guarded(p, f"/{root}"):
-        return sorted(f.get(root, {}))
 
 
 def load_warped(path: str | os.PathLike, name: str | None = None) -> WarpedTable:

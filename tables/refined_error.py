@@ -177,7 +177,8 @@ def estimate(table: RefinedTable) -> RefinedEstimate:
     centre = table.layout.lo + (table.origin[leaves] + 0.5 * size) * span
     weight = table.layout.density(centre) * np.prod(span * size, axis=1)
     norm2 = float(np.sum(weight * np.mean(np.sum(table.values[table.corners[leaves]] ** 2, axis=-1), axis=1)))
-    err2, axes = np.full(len(leaves), np.inf), np.full(len(leaves), (1 << table.layout.ndim) - 1)
+    room = table.level[leaves] < table.max_level  # roots split along every axis with room left
+    err2, axes = np.full(len(leaves), np.inf), np.sum(room << np.arange(table.layout.ndim - 1, -1, -1), axis=1)
     deep = table.parent[leaves] >= 0
     if np.any(deep):
         e2, ax = leaf_error(table, leaves[deep])

@@ -63,6 +63,25 @@ def _spec_lines(path: str, spec: dict) -> list[str]:
     return lines
 
 
+def _other_lines(path: str) -> list[str]:
+    """One line per refined or warped table (their nodes, measured and filled)."""
+    from gonio.commands.query import load_other, other_tables
+
+    lines = []
+    for name, kind in other_tables(path).items():
+        t = load_other(path, name, kind)
+        if kind == "refined":
+            c = t.counts()
+            lines.append(f"refined {name:7s} {t.layout.name} tree over {t.layout.axes}: {c['nodes']} nodes "
+                         f"({c['measured']} measured, {c['filled']} filled), {c['leaves']} leaves, depth "
+                         f"{c['depth']}, {t.channels} channel(s), {t.nbytes():,} bytes")
+        else:
+            p, th, _, sh, sw = t.values.shape
+            lines.append(f"warped {name:8s} {th} θi x {p} φi incidences, {sh}x{sw} nodes each: "
+                         f"{int(t.valid.sum())} valid, {int(t.filled.sum())} filled, {t.channels} channel(s)")
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -79,5 +98,6 @@ def run(args: argparse.Namespace) -> int:
         shape = "x".join(str(n) for n in t.param.shape)
         lines.append(f"table {name:9s} {t.param.kind} {shape}, {t.channels} channel(s), "
                      f"{int(mask.sum())} of {mask.size} cells valid, method {t.method}")
+    lines += _other_lines(path)
     print("\n".join(lines))
     return 0

@@ -63,24 +63,55 @@ def parse_direction(text: str, option: str):
     return spherical_to_cartesian(np.radians(theta), np.radians(phi))
 
 
+#: Table kinds stored beside the gridded /tables, in the order a default pick looks at them.
+OTHER_KINDS = ("refined", "warped")
+
+
+def other_tables(path: str) -> dict[str, str]:
+    """Names of the refined and warped tables of an HDF5 file, each with its kind."""
+    from tables.h5groups import names
+
+    if not path.endswith((".h5", ".hdf5")):
+        return {}
+    found: dict[str, str] = {}
+    for kind in OTHER_KINDS:
+        for name in names(path, kind):
+            found.setdefault(name, kind)
+    return found
+
+
+def load_other(path: str, name: str, kind: str):
+    """The refined or warped table ``name`` of a file."""
+    from tables.h5refined import load_refined
+    from tables.h5warped import load_warped
+
+    return load_refined(path, name) if kind == "refined" else load_warped(path, name)
+
+
 def pick_table(path: str, name: str | None):
-    """The named table of a file (or its first one)."""
+    """The named table of a file (or its first one): gridded, else refined, else warped."""
     import tables
 
     found = tables.open(path, timeout_s=PROBE_S)
-    if not len(found):
+    others = {k: v for k, v in other_tables(path).items() if k not in found}
+    if not len(found) and not others:
         raise UsageError(f"{path} holds no table (run or resume the campaign to grid one)")
     if name is None:
-        return next(iter(found.values()))
-    if name not in list(found):
-        raise UsageError(f"no table {name!r} in {path}; it holds {sorted(found)}")
-    return found[name]
+        name = next(iter(found), None) or next(iter(others))
+    if name in found:
+        return found[name]
+    if name in others:
+        return load_other(path, name, others[name])
+    raise UsageError(f"no table {name!r} in {path}; it holds {sorted(list(found) + list(others))}")
 
 
 def run(args: argparse.Namespace) -> int:
     wi, wo = parse_direction(args.wi_deg, "--wi-deg"), parse_direction(args.wo_deg, "--wo-deg")
     table = pick_table(args.file, args.table)
     if args.method:
+        if not hasattr(table, "with_method"):
+            raise UsageError(f"--method: the {type(table).__name__} in {args.file} has its own interpolation; "
+                             "--method applies to gridded tables")
         table = table.with_method(args.method)
     values = table.eval(wi, wo).reshape(-1)
     names = getattr(table, "wavelengths_nm", None) or range(len(values))
@@ -97,7 +128,7 @@ def print_support(table, wi, wo) -> None:
     from tables.support import support
 
     if not isinstance(table, Table):
-        return  # encoded and warped tables have no measured-cell mask
+        return  # encoded, warped and refined tables have no measured-cell mask (info counts their nodes)
     s = support(table, wi, wo)
     used = "measured nodes only" if bool(s.measured) else "filled (unmeasured) nodes too"
     print(f"nearest measured node: {float(s.distance_deg):.3g}° away; interpolated from {used}")

@@ -27,7 +27,7 @@ from gonio.messages import Calibrate, Message
 from gonio.plans.core import BlindReason, Order, make_context, measure_batch
 from gonio.poses import Pose, unique_poses
 from tables.errors import TableError
-from tables.refined import RefinedTable
+from tables.refined import MEASURED, PENDING, RefinedTable
 from tables.refined_error import estimate, marked
 from tables.refined_layout import RefinedLayout
 
@@ -69,6 +69,8 @@ def _measure(table: RefinedTable, ids: np.ndarray, ctx: Any) -> Generator[Messag
         per_pose[got.source] = got.values
     values = per_pose[pose_of]
     ok = np.all(np.isfinite(values), axis=1)
+    if not ok.any() and not np.any(table.status == MEASURED):
+        raise PlanError("the base grid has no reachable pose: nothing to refine from")
     table.set_readings(ids, np.where(ok[:, None], values, 0.0), ok)
     return len(got.poses)
 
@@ -102,7 +104,10 @@ def refine_plan(layout: RefinedLayout | str = "iso3", base: Sequence[int] = (), 
     -------
     RefinedMeasured
     """
-    lay = layout if isinstance(layout, RefinedLayout) else RefinedLayout(str(layout))
+    try:
+        lay = layout if isinstance(layout, RefinedLayout) else RefinedLayout(str(layout))
+    except TableError as exc:
+        raise PlanError(str(exc)) from None
     _check("target", target, 1e-6, 10.0)
     _check("safety", safety, 1e-3, 1.0)
     if isinstance(budget_readings, bool) or not isinstance(budget_readings, int) or budget_readings < 0:
@@ -116,9 +121,7 @@ def refine_plan(layout: RefinedLayout | str = "iso3", base: Sequence[int] = (), 
     if calibrate:
         yield Calibrate()
     result = RefinedMeasured(table)
-    taken = yield from _measure(table, np.flatnonzero(table.status == 0), ctx)
-    if not np.any(table.status == 1):
-        raise PlanError("the base grid has no reachable pose: nothing to refine from")
+    taken = yield from _measure(table, np.flatnonzero(table.status == PENDING), ctx)
     while True:
         est = estimate(table)
         leaves, axes = marked(table, est, target, safety)

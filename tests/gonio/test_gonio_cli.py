@@ -151,6 +151,6 @@ def test_every_mock_example_runs_end_to_end(path, tmp_path, capsys):
     shutil.copy(path, toml)
     assert main(["run", str(toml), "--no-progress"]) == 0
     out = capsys.readouterr().out
-    group = next(g for g in ("tables", "warped", "ndf") if f"/{g}/measured: " in out)
+    group = next(g for g in ("tables", "warped", "ndf", "refined") if f"/{g}/measured: " in out)
     valid = int(out.split(f"/{group}/measured: ")[1].split()[0])
     assert valid > 0 and "error vs truth" in out

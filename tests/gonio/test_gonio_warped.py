@@ -168,3 +168,9 @@ def test_warped_campaign_pauses_resumes_stores_and_exports(tmp_path, capsys):
     f_rgl, f_tab = rgl.eval(wi, wo), back.eval(wi, wo)
     assert rgl.channels == 3
     np.testing.assert_allclose(f_rgl, np.repeat(f_tab, 3, axis=1), rtol=1e-5, atol=1e-6 * f_tab.max())
+    assert main(["info", str(camp.output)]) == 0
+    assert "warped measured 3 θi x 1 φi incidences, 5x5 nodes each" in capsys.readouterr().out
+    assert main(["query", str(camp.output), "--wi-deg", "30,0", "--wo-deg", "30,180"]) == 0
+    printed = float(capsys.readouterr().out.split(":")[1].split()[0])
+    wi, wo = directions(np.array([30 * DEG, 0.0, 30 * DEG, math.pi]))
+    assert printed == pytest.approx(float(np.ravel(back.eval(wi, wo))[0]), rel=1e-5)
