@@ -83,6 +83,8 @@ def read_refined_group(f: h5py.File, name: str) -> RefinedTable:
             raise StoreError(path, where, str(exc)) from None
         if np.any(table.status == PENDING):
             raise StoreError(path, f"{where}/status", "holds nodes never measured (status 0)")
+        if not len(table.origin):
+            raise StoreError(path, f"{where}/origin", "holds no cell")
         return table
 
 

@@ -260,6 +260,10 @@ class RefinedTable:
         """Interpolated values at coordinates ``x`` (..., d) in rad: (..., C); NaN rows stay NaN."""
         x = np.asarray(x, dtype=np.float64)
         lead, d = x.shape[:-1], self.layout.ndim
+        if not len(self.origin) or not self.channels:
+            raise TableError("refined table: nothing to evaluate yet (no cells or no readings)")
+        if x.shape[-1:] != (d,):
+            raise TableError(f"refined table: coordinates must be (..., {d}) for {self.layout.axes}; got {x.shape}")
         flat = x.reshape(-1, d)
         bad = ~np.all(np.isfinite(flat), axis=1)
         base = np.asarray(self.base, dtype=np.int64)
@@ -309,6 +313,52 @@ class RefinedTable:
         known = self.status != PENDING
         if self.values.shape[0] == n and np.any(~np.isfinite(self.values[known])):
             raise TableError("refined table: a measured or filled node value is not finite")
+        problem = tree_problem(self)
+        if problem:
+            raise TableError(f"refined table: {problem}")
 
 
-__all__ = ["RefinedTable", "PENDING", "MEASURED", "FILLED", "MAX_LEVEL"]
+def tree_problem(t: RefinedTable) -> str:
+    """What is inconsistent in the cell tree of ``t`` ("" if nothing): the roots a grid, each
+    split cell's children after it, inside it and pointing back, every corner at its place.
+
+    A tree that passes cannot send :func:`tables._refined_kernels.refined_eval` out of its
+    arrays or round a cycle (children always have larger ids than their parent).
+    """
+    d, m = t.layout.ndim, len(t.origin)
+    if m == 0 and len(t.lattice) == 0:
+        return ""  # a table being built (RefinedTable.empty adds its roots next); eval refuses it
+    roots = int(np.prod(t.base))
+    ext = np.asarray(t.base, dtype=np.int64) << t.max_level
+    grid = np.asarray(list(itertools.product(*[range(b) for b in t.base])), dtype=np.int64).reshape(-1, d)
+    if m < roots or np.any(t.parent[:roots] != -1) or np.any(t.level[:roots]) or not np.array_equal(
+            t.origin[:roots], grid << t.max_level):
+        return f"cells 0 … {roots - 1} must be the base grid's roots"
+    axis_bits = (t.split[:, None] >> np.arange(d - 1, -1, -1)) & 1  # (M, d)
+    n_child = np.where(t.child >= 0, 1 << axis_bits.sum(axis=1), 0)
+    inner = np.flatnonzero(t.child >= 0)
+    if np.any(t.child[inner] <= inner) or np.any(t.child[inner] + n_child[inner] > m):
+        return "a split cell's children must come after it and exist"
+    j = np.arange(roots, m)
+    p = t.parent[j]
+    if np.any(p < 0) or np.any(p >= j) or np.any(t.child[p] < 0):
+        return "a cell's parent must be an earlier, split cell"
+    r = j - t.child[p]
+    if np.any(r < 0) or np.any(r >= n_child[p]) or not np.array_equal(np.bincount(p, minlength=m)[:m], n_child):
+        return "a split cell's children must be exactly the cells that name it as parent"
+    if np.any(t.level[j] != t.level[p] + axis_bits[p]):
+        return "a child's levels must be its parent's plus one along the split axes"
+    rank = np.cumsum(axis_bits[p][:, ::-1], axis=1)[:, ::-1] - 1  # the child-index bit of each split axis
+    upper = axis_bits[p] * ((r[:, None] >> np.maximum(rank, 0)) & 1)
+    if np.any(t.origin[j] != t.origin[p] + upper * t.sizes(t.level[j])):
+        return "a child must lie in its parent's half along each split axis"
+    where = t.origin[:, None, :] + t.sizes(t.level)[:, None, :] * _bits(d)[None]
+    where = np.where(t.layout.periodic, np.mod(where, ext), where)
+    if len(t.lattice) and (np.any(t.lattice < 0) or np.any(t.lattice > ext - t.layout.periodic)):
+        return "a node lies outside the lattice"
+    if not np.array_equal(t.lattice[t.corners], where):
+        return "a cell's corner nodes must sit at its corners"
+    return ""
+
+
+__all__ = ["RefinedTable", "tree_problem", "PENDING", "MEASURED", "FILLED", "MAX_LEVEL"]
