@@ -74,7 +74,7 @@ def run(truth: Any, label: str, raw: dict, pairs: tuple) -> str:
     err = cosine_weighted_rel_rmse(truth.eval(wi, wo), got.table.eval(wi, wo), wi[:, 2])
     est = ratio = ""
     if raw["kind"] == "refine":
-        from tables.refined_error import estimate
+        from tables.refined.error import estimate
 
         e = estimate(got.table).value
         est, ratio = f"{100 * e:.2f}", f"{e / err:.2f}"

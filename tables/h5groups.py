@@ -1,5 +1,5 @@
 """Groups of plain arrays in HDF5, written and read back with validation: the pieces that
-:mod:`tables.h5warped` and :mod:`tables.h5refined` store their tables with.
+:mod:`tables.h5warped` and :mod:`tables.refined.store` store their tables with.
 
 Writers replace a named group under a root (``/warped/<name>``, ``/refined/<name>``) and
 store every array compressed and checksummed; readers check each dataset's rank, kind and

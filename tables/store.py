@@ -259,7 +259,7 @@ class CampaignStore:
 
         A :class:`tables.warped.WarpedTable` goes to ``/warped/<name>`` and a recovered NDF
         (:class:`tables.retro.RetroNDF`) to ``/ndf/<name>`` (:mod:`tables.h5warped`), and a
-        :class:`tables.refined.RefinedTable` to ``/refined/<name>`` (:mod:`tables.h5refined`),
+        :class:`tables.refined.RefinedTable` to ``/refined/<name>`` (:mod:`tables.refined.store`),
         the same way.
 
         The file is closed, copied, the table written into the copy, and the copy renamed
@@ -301,10 +301,10 @@ class CampaignStore:
 
 def _write_group(f: h5py.File, table: Any, name: str | None, filter: str, extra: Mapping[str, Any]) -> str:
     """``write_table_group``, or the :mod:`tables.h5warped` writer of a warped table or an NDF,
-    or the :mod:`tables.h5refined` one of a refined table."""
-    from tables.h5refined import write_refined_group
+    or the :mod:`tables.refined.store` one of a refined table."""
+    from tables.refined.store import write_refined_group
     from tables.h5warped import write_ndf_group, write_warped_group
-    from tables.refined import RefinedTable
+    from tables.refined.table import RefinedTable
     from tables.retro import RetroNDF
     from tables.warped import WarpedTable
 

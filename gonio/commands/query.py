@@ -82,7 +82,7 @@ def other_tables(path: str) -> dict[str, str]:
 
 def load_other(path: str, name: str, kind: str):
     """The refined or warped table ``name`` of a file."""
-    from tables.h5refined import load_refined
+    from tables.refined.store import load_refined
     from tables.h5warped import load_warped
 
     return load_refined(path, name) if kind == "refined" else load_warped(path, name)

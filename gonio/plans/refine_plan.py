@@ -1,12 +1,12 @@
 """Adaptive refinement in the sample's own coordinates: split the cells whose estimated error is too large.
 
-The plan measures the nodes of a coarse grid in a :class:`~tables.refined_layout.RefinedLayout`
+The plan measures the nodes of a coarse grid in a :class:`~tables.refined.layout.RefinedLayout`
 (3-D for an isotropic sample, 4-D otherwise), splits every cell once so each has an error
 estimate, then repeats: estimate each leaf's interpolation error a posteriori
-(:func:`tables.refined_error.estimate`: curvature from second differences, and the
+(:func:`tables.refined.error.estimate`: curvature from second differences, and the
 surplus of the last split), stop when the estimate of the cosine-weighted relative RMSE over
 the hemisphere is at most ``target`` (or the budget is spent, or no leaf can be split), else
-split the fewest leaves that should bring it there (:func:`tables.refined_error.marked`),
+split the fewest leaves that should bring it there (:func:`tables.refined.error.marked`),
 along the axes their error lies on, and measure the new nodes as one batch (scheduled by
 ``order``).  The result is a :class:`~tables.refined.RefinedTable` whose ``eval`` covers
 the whole hemisphere with multilinear interpolation in its leaves; blind nodes are filled
@@ -27,9 +27,9 @@ from gonio.messages import Calibrate, Message
 from gonio.plans.core import BlindReason, Order, make_context, measure_batch
 from gonio.poses import Pose, unique_poses
 from tables.errors import TableError
-from tables.refined import MEASURED, PENDING, RefinedTable
-from tables.refined_error import estimate, marked
-from tables.refined_layout import RefinedLayout
+from tables.refined.table import MEASURED, PENDING, RefinedTable
+from tables.refined.error import estimate, marked
+from tables.refined.layout import RefinedLayout
 
 
 @dataclass

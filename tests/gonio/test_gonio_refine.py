@@ -20,10 +20,10 @@ from gonio.poses import directions
 from gonio.study.acquire import acquire
 from gonio_campaign_helpers import GGX_GOLD, make_campaign, watchdog  # noqa: F401
 from sim.brdf import from_spec
-from tables.h5refined import load_refined
+from tables.refined.store import load_refined
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
-from tables.refined import FILLED, MEASURED, RefinedTable
-from tables.refined_layout import RefinedLayout
+from tables.refined.table import FILLED, MEASURED, RefinedTable
+from tables.refined.layout import RefinedLayout
 from tables.store import FLAG_CALIBRATION, CampaignReader
 
 DEG = math.pi / 180.0

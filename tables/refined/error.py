@@ -12,7 +12,7 @@ Two estimates of a leaf's mean-square interpolation error, from the nodes the ta
   split gained last time (the surplus ratio to the grandparent, clamped to [1/2, 1]).
 
 A leaf's E_c² is the larger of the two (each times its mean-square factor), times w V, the
-error metric's density (:meth:`~tables.refined_layout.RefinedLayout.density`) at the centre
+error metric's density (:meth:`~tables.refined.layout.RefinedLayout.density`) at the centre
 and the volume.  With N² = Σ_c w V mean_corners(f²),
 
     estimate = sqrt(Σ E_c² / N²),
@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tables.errors import TableError
-from tables.refined import RefinedTable, _bits
+from tables.refined.table import RefinedTable, _bits
 
 Array = NDArray[np.float64]
 #: Mean square over a cell of linear interpolation's error bubble, relative to its peak²

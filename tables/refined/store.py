@@ -29,8 +29,8 @@ from tables.errors import StoreError, TableError
 from tables.h5groups import int_attr, load_first, new_group, put_array, read_array, str_attr
 from tables.h5safe import guarded, json_attr
 from tables.h5tables import software_version
-from tables.refined import PENDING, RefinedTable
-from tables.refined_layout import RefinedLayout
+from tables.refined.table import PENDING, RefinedTable
+from tables.refined.layout import RefinedLayout
 
 REFINED = "refined"
 _INT_ARRAYS = (("lattice", 2), ("origin", 2), ("level", 2), ("child", 1), ("split", 1), ("parent", 1),

@@ -1,6 +1,6 @@
 """A locally refined table: a BRDF on a tree of cells, each split in 2^d where it needs it.
 
-The domain is the box of a :class:`~tables.refined_layout.RefinedLayout` (the sample's own
+The domain is the box of a :class:`~tables.refined.layout.RefinedLayout` (the sample's own
 coordinates, its declared symmetries taken out), cut into ``base`` cells per axis.  Any
 leaf cell can be halved along any subset of its axes (2^s children), each axis down to
 ``max_level`` halvings, so the nodes crowd where the BRDF changes fast (a specular lobe,
@@ -31,9 +31,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tables._refined_kernels import refined_eval
+from tables.refined._kernels import refined_eval
 from tables.errors import TableError
-from tables.refined_layout import RefinedLayout
+from tables.refined.layout import RefinedLayout
 
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
@@ -156,7 +156,7 @@ class RefinedTable:
 
         ``axes[i]`` has bit d − 1 − k set to halve cell i along axis k (1 … 2^d − 1).  New
         nodes are :data:`PENDING` and hold the value the cell interpolated there (what a
-        blind node keeps, and what :func:`tables.refined_error.surplus` compares with).
+        blind node keeps, and what :func:`tables.refined.error.surplus` compares with).
         """
         d = self.layout.ndim
         cells = np.asarray(cells, dtype=np.int64).reshape(-1)
@@ -322,7 +322,7 @@ def tree_problem(t: RefinedTable) -> str:
     """What is inconsistent in the cell tree of ``t`` ("" if nothing): the roots a grid, each
     split cell's children after it, inside it and pointing back, every corner at its place.
 
-    A tree that passes cannot send :func:`tables._refined_kernels.refined_eval` out of its
+    A tree that passes cannot send :func:`tables.refined._kernels.refined_eval` out of its
     arrays or round a cycle (children always have larger ids than their parent).
     """
     d, m = t.layout.ndim, len(t.origin)
