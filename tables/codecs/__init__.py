@@ -19,6 +19,11 @@ codec          what is stored                                      claimed error
 ``factored``   1-D D, F, G, G' tables per lobe (Bagher et al. 2016)  residual by region (fit)
 ``residual``   factored base x int8 log-ratio table (coarse grid)  none claimed (measured)
 =============  ==================================================  ===========================
+
+``warped-codes`` (:mod:`tables.codecs.warpcodes`) encodes a :class:`tables.warped.WarpedTable`
+(an RGL file), not a Table: its D and σ in float16 and its values as signed-log int16 codes
+(each channel against G, differenced along the square), the warp rebuilt on load; each code
+is within step/2 in signed log, the total error is measured.
 """
 
 from __future__ import annotations
@@ -37,15 +42,18 @@ from tables.codecs.lowrank import LowRankTable, encode_lowrank
 from tables.codecs.pca import PCABasis, PCATable, build_basis, encode_pca, training_brdfs
 from tables.codecs.quantize import QuantizedTable, encode_quantized
 from tables.codecs.residual import ResidualBRDF, encode_residual, residual_from_brdf
+from tables.codecs.warpcodes import WarpedCodes, encode_warped
 
 #: Encoder of each codec name.
 ENCODERS: dict[str, Callable[..., EncodedTable]] = {
     "lossless": encode_lossless, "quantized": encode_quantized, "lowrank": encode_lowrank,
     "pca": encode_pca, "fit": encode_fit, "factored": encode_factored, "residual": encode_residual,
+    "warped-codes": encode_warped,
 }
 #: Encoded-table class of each codec name (what :func:`load` dispatches on).
 CLASSES: dict[str, type[EncodedTable]] = {
-    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable, FactoredBRDF, ResidualBRDF)
+    c.codec: c for c in (LosslessTable, QuantizedTable, LowRankTable, PCATable, FitTable, FactoredBRDF, ResidualBRDF,
+                                        WarpedCodes)
 }
 
 
@@ -79,5 +87,5 @@ __all__ = [
     "LosslessTable", "QuantizedTable", "LowRankTable", "PCATable", "PCABasis", "FitTable",
     "encode_lossless", "encode_quantized", "encode_lowrank", "encode_pca", "encode_fit",
     "build_basis", "training_brdfs", "FactoredBRDF", "encode_factored", "factored_from_brdf",
-    "factored_from_readings", "ResidualBRDF", "encode_residual", "residual_from_brdf",
+    "factored_from_readings", "ResidualBRDF", "encode_residual", "residual_from_brdf", "WarpedCodes", "encode_warped",
 ]

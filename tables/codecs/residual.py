@@ -52,14 +52,15 @@ def fill_below_horizon(r: NDArray, up: NDArray[np.bool_], axis: int = 1) -> NDAr
     return np.where((last >= 0)[..., None], filled, 0.0)
 
 
-def delta_codes(codes: NDArray[np.int8]) -> NDArray[np.int8]:
-    """Differences along the last grid axis (wrapping in int8; :func:`undelta_codes` inverts)."""
-    return np.diff(codes.astype(np.int16), axis=-2, prepend=0).astype(np.int8)
+def delta_codes(codes: NDArray[np.signedinteger]) -> NDArray[np.signedinteger]:
+    """Differences along the last grid axis (axis -2; wrapping in the codes' integer dtype,
+    int8 or int16; :func:`undelta_codes` inverts)."""
+    return np.diff(codes.astype(np.int64), axis=-2, prepend=0).astype(codes.dtype)
 
 
-def undelta_codes(deltas: NDArray[np.int8]) -> NDArray[np.int8]:
-    """Inverse of :func:`delta_codes` (the cumulative sum, modulo 256)."""
-    return np.cumsum(deltas.astype(np.int16), axis=-2).astype(np.int8)
+def undelta_codes(deltas: NDArray[np.signedinteger]) -> NDArray[np.signedinteger]:
+    """Inverse of :func:`delta_codes` (the cumulative sum, modulo 2 to the dtype's bits)."""
+    return np.cumsum(deltas.astype(np.int64), axis=-2).astype(deltas.dtype)
 
 
 class ResidualBRDF(EncodedTable):
