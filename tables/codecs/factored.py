@@ -343,11 +343,35 @@ def factored_from_readings(wi: ArrayLike, wo: ArrayLike, f: ArrayLike, weight: A
     return FactoredBRDF(fac, chosen, param, params)
 
 
-def factored_from_brdf(brdf: BRDF, samples: int = 1 << 16, seed: int = 0, **kw: Any) -> FactoredBRDF:
-    """Fit the factored model to any BRDF, sampled at :func:`fit_samples` (``samples`` pairs)."""
+#: Seed offset of the validation pairs that pick among restarts (no fit draws them).
+VALIDATION_SEED = 9973
+
+
+def factored_from_brdf(brdf: BRDF, samples: int = 1 << 16, seed: int = 0, restarts: int = 1,
+                       **kw: Any) -> FactoredBRDF:
+    """Fit the factored model to any BRDF, sampled at :func:`fit_samples` (``samples`` pairs).
+
+    With ``restarts`` = K > 1, K fits on K independent sample sets (seeds ``seed`` .. ``seed``
+    + K - 1): the alternating fit ends in a different optimum on each (on the RGL clear coats
+    the same settings give 7-21 %), and the one kept is the one closest to ``brdf`` on
+    validation pairs drawn apart from every fit (:func:`fit_samples` at ``seed`` +
+    :data:`VALIDATION_SEED`; the cosine-weighted relative RMSE, importance-weighted), i.e.
+    chosen by its error against the sample itself.  ``params["validation"]`` lists the K errors.
+    """
     _check_int("samples", samples, 128, 1 << 24)
-    wi, wo, weight = fit_samples(samples, seed)
-    return factored_from_readings(wi, wo, brdf.eval(wi, wo), weight, **kw)
+    _check_int("restarts", restarts, 1, 64)
+    fits = []
+    for k in range(restarts):
+        wi, wo, weight = fit_samples(samples, seed + k)
+        fits.append(factored_from_readings(wi, wo, brdf.eval(wi, wo), weight, **kw))
+    if restarts == 1:
+        return fits[0]
+    wi, wo, weight = fit_samples(samples, seed + VALIDATION_SEED)
+    f, cos_w = brdf.eval(wi, wo), wi[:, 2] * np.sqrt(weight)
+    errors = [cosine_weighted_rel_rmse(f, enc.eval(wi, wo), cos_w) for enc in fits]
+    best = fits[int(np.argmin(errors))]
+    best.params.update({"restarts": restarts, "validation": [float(e) for e in errors]})
+    return best
 
 
 def encode_factored(table: Table, samples: int = 1 << 16, seed: int = 0, **kw: Any) -> FactoredBRDF:

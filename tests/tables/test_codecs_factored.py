@@ -119,6 +119,20 @@ def test_two_lobes_fit_a_clear_coat_that_one_lobe_does_not():
     assert two.factors.warp[0, 0] != two.factors.warp[1, 0]  # each lobe its own θh warp
 
 
+def test_restarts_keep_the_fit_closest_to_the_sample_on_validation_pairs():
+    """K fits on independent sample sets; the one kept has the least validation error."""
+    kw = {"samples": 1 << 12, "nodes": (24, 12, 12, 12), "iterations": 4, "polish": 2, "precision": "float32"}
+    best = factored_from_brdf(ggx_au(), restarts=3, seed=5, **kw)
+    errors = best.params["validation"]
+    assert best.params["restarts"] == 3 and len(errors) == 3
+    chosen = factored_from_brdf(ggx_au(), seed=5 + int(np.argmin(errors)), **kw)
+    wi, wo = sample_pairs(512, seed=1)
+    np.testing.assert_array_equal(best.eval(wi, wo), chosen.eval(wi, wo))  # the same fit, chosen
+    assert "validation" not in chosen.params  # one fit: nothing to choose
+    with pytest.raises(CodecError, match="restarts"):
+        factored_from_brdf(ggx_au(), restarts=0, **kw)
+
+
 # ----------------------------------------------------------------- storage
 def test_hdf5_round_trip_through_load(tmp_path):
     enc = ggx_fit()
