@@ -14,9 +14,14 @@ For each material (``/work/shared/data/measured/rgl/*.bsdf``, read with
   non-reciprocity) and the fit's largest residual region;
 * the representations: the factored codec (:mod:`tables.codecs.factored`) at several node
   counts, lobe counts and precisions, fitted to the material directly (scattered samples,
-  no grid), the residual codec (:mod:`tables.codecs.residual`: the 2-lobe factored fit
-  times an int8 log-ratio table on a coarse unfolded half/difference grid), and the grid codecs of :mod:`tables.codecs` on ``Table.from_brdf(material,
-  layout_for(material, ...))`` tables (quantized log-u16, low-rank, the GGX fit);
+  no grid; "best of 4": four fits on independent sample sets, the one kept chosen on
+  validation pairs drawn apart from the fits and from the bench's pairs), the residual codec (:mod:`tables.codecs.residual`: the 2-lobe factored fit
+  times an int8 log-ratio table on a coarse unfolded half/difference grid), the warped-codes
+  codec (:mod:`tables.codecs.warpcodes`: the file's own warped table, D and σ in float16,
+  its values as signed-log int16 codes at several steps; a lossy re-encoding of what the
+  material is, so its error is its rounding, not a model's), and the grid codecs of
+  :mod:`tables.codecs` on ``Table.from_brdf(material, layout_for(material, ...))`` tables
+  (quantized log-u16, low-rank, the GGX fit);
 * the anchors: Bagher et al. 2016, ~3.2 KB per MERL material (90 float32 nodes x 3 factors
   x 3 channels); Ngan et al. 2005, analytic fits of a few dozen bytes.
 
@@ -45,8 +50,9 @@ from tables.codecs import encode
 from tables.codecs.factored import factored_from_brdf
 from tables.codecs.residual import residual_from_brdf
 from tables.codecs.threads import single_threaded
+from tables.codecs.warpcodes import encode_warped
 from tables.formats.rgl import read_rgl
-from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
+from tables.metrics import cosine_weighted_rel_rmse, error_concentration, sample_pairs
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RGL = ROOT.parent / "shared" / "data" / "measured" / "rgl"
@@ -60,6 +66,8 @@ FACTORED = [
     ("factored 90/32 1 lobe rel. f16", {"nodes": (90, 32, 32, 32), "eps": 1.0}),
     ("factored 90/32 2 lobes f16", {"nodes": (90, 32, 32, 32), "eps": INF, "lobes": 2}),
     ("factored 90/32 3 lobes f16", {"nodes": (90, 32, 32, 32), "eps": INF, "lobes": 3, "polish": 12}),
+    ("factored 90/32 3 lobes f16 best of 4", {"nodes": (90, 32, 32, 32), "eps": INF, "lobes": 3, "polish": 12,
+                                              "restarts": 4}),
 ]
 QUICK = {"factored 32/16 1 lobe f16", "factored 90/32 1 lobe f16", "factored 90/32 2 lobes f16"}
 #: Grid codecs: (label, halfdiff3 shape, codec, params).
@@ -80,6 +88,14 @@ RESIDUALS = [
     ("residual 24x24x2·24 int8", (24, 24, 24)),
     ("residual 32x32x2·32 int8", (32, 32, 32)),
 ]
+#: Warped-codes codec (:mod:`tables.codecs.warpcodes`) on the file's own warp: (label, step).
+WARPED = [
+    ("warped codes step 1/4", 1 / 4),
+    ("warped codes step 1/8", 1 / 8),
+    ("warped codes step 1/16", 1 / 16),
+    ("warped codes step 1/32", 1 / 32),
+]
+QUICK_WARPED = {"warped codes step 1/8", "warped codes step 1/16"}
 ANCHORS = [("Bagher et al. 2016 (MERL)", 3200), ("Ngan et al. 2005 analytic fits", 56)]
 TARGET_BYTES, TARGET_ERROR, ANY_BYTES, ANY_ERROR = 3200, 0.05, 32 * 1024, 0.02
 
@@ -95,11 +111,14 @@ def factored_rows(material, pairs, sym, configs, samples) -> list[dict]:
         start = time.perf_counter()
         enc = factored_from_brdf(material, samples=samples, seed=11, **opts)
         wall = time.perf_counter() - start
-        err_sym = cosine_weighted_rel_rmse(sym, enc.eval(pairs[0], pairs[1]), pairs[0][:, 2])
+        g = enc.eval(pairs[0], pairs[1])
+        err_sym = cosine_weighted_rel_rmse(sym, g, pairs[0][:, 2])
+        spike = error_concentration(pairs[2], g, pairs[0][:, 2])
         worst = max((k for k in enc.residual if k != "all"), key=lambda k: enc.residual[k])
         rows.append({"label": label, "family": "factored", "bytes": enc.nbytes, "error": measure(material, enc, pairs),
                      "error_sym": err_sym, "wall_s": wall, "model": enc,
-                     "note": f"vs sym {err_sym:6.2%}; worst region {worst} {enc.residual[worst]:.1%}"})
+                     "note": f"vs sym {err_sym:6.2%}; worst region {worst} {enc.residual[worst]:.1%}; "
+                             f"90 % of err² in {spike:,} of {len(g):,} pairs"})
     return rows
 
 
@@ -115,6 +134,17 @@ def residual_rows(material, pairs, base_rows: list[dict], configs) -> list[dict]
         rows.append({"label": label, "family": "residual", "bytes": enc.nbytes, "error": measure(material, enc, pairs),
                      "wall_s": time.perf_counter() - start,
                      "note": f"base {base.nbytes:,} B + codes; {enc.params['clipped']} codes clipped"})
+    return rows
+
+
+def warped_rows(material, pairs, configs) -> list[dict]:
+    """The warped-codes codec on the material's own warped table (an RGL file is one)."""
+    rows = []
+    for label, step in configs:
+        start = time.perf_counter()
+        enc = encode_warped(material, step)
+        rows.append({"label": label, "family": "warped-codes", "bytes": enc.nbytes, "error": measure(material, enc, pairs),
+                     "wall_s": time.perf_counter() - start, "note": "the file's warp; D, σ float16"})
     return rows
 
 
@@ -161,23 +191,37 @@ def limit_note(bound: float, rows: list[dict]) -> str:
     return f"the model's separability (best factored {fac['error']:.1%}; {fac['note'].split('; ')[1]})"
 
 
+def _fewest_within(rows: list[dict], error: float) -> dict | None:
+    """The row of fewest bytes within ``error`` (ties: the smaller error), or None."""
+    ok = [r for r in rows if r["error"] <= error and r["bytes"] <= ANY_BYTES]
+    return min(ok, key=lambda r: (r["bytes"], r["error"])) if ok else None
+
+
 def summarize(results: dict[str, tuple[float, list[dict]]]) -> None:
     print("\n== summary (errors against each material's own eval)")
-    fewest, within = [], 0
+    fewest, within, within_models = [], 0, 0
     for name, (bound, rows) in results.items():
         ok = [r["bytes"] for r in rows if r["family"] == "factored" and r["error"] <= TARGET_ERROR]
         small = [r for r in rows if r["bytes"] <= ANY_BYTES]
         best = min(small, key=lambda r: r["error"]) if small else None
         hit = best is not None and best["error"] <= ANY_ERROR
         within += hit
+        cheap = _fewest_within(rows, ANY_ERROR)
+        model = _fewest_within([r for r in rows if r["family"] != "warped-codes"], ANY_ERROR)
+        within_models += model is not None
         fewest.append(min(ok) if ok else math.inf)
         miss = "" if ok and hit else f"  limited by {limit_note(bound, rows)}"
         print(f"   {name:26s} bound {bound:6.2%}  fewest factored bytes at <= 5 %: "
               f"{(f'{min(ok):,}' if ok else 'none'):>7s}  best <= 32 KB: {best['label'] if best else '-'} "
               f"{best['error'] if best else math.nan:.2%}{miss}")
+        print(f"   {'':26s} fewest bytes within 2 %: "
+              + (f"{cheap['label']} {cheap['bytes']:,} B ({cheap['error']:.2%})" if cheap else "none <= 32 KB")
+              + "; without the file's warp: "
+              + (f"{model['label']} {model['bytes']:,} B ({model['error']:.2%})" if model else "none <= 32 KB"))
     med = statistics.median(fewest)
     print(f"   median fewest factored bytes at <= 5 %: {med if math.isinf(med) else f'{med:,.0f}'} (target <= 3,200)")
     print(f"   materials within 2 % at <= 32 KB (any representation): {within} of {len(results)} (target >= 6 of 8)")
+    print(f"   of which without the file's own warp (models, grids, residual): {within_models} of {len(results)}")
 
 
 def plot(results: dict[str, tuple[float, list[dict]]], path: pathlib.Path) -> None:
@@ -190,7 +234,7 @@ def plot(results: dict[str, tuple[float, list[dict]]], path: pathlib.Path) -> No
     cols = min(4, n)
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4.2 * cols, 3.6 * ((n + cols - 1) // cols)),
                              squeeze=False)
-    markers = {"factored": "o", "residual": "P", "quantized": "s", "lowrank": "^", "fit": "D"}
+    markers = {"factored": "o", "residual": "P", "warped-codes": "X", "quantized": "s", "lowrank": "^", "fit": "D"}
     for ax, (name, (bound, rows)) in zip(axes.flat, results.items()):
         for family, marker in markers.items():
             pts = [r for r in rows if r["family"] == family]
@@ -243,6 +287,7 @@ def main() -> None:
         paths = [p for p in paths if p.stem in wanted]
     fac = [c for c in FACTORED if not args.quick or c[0] in QUICK]
     grids = [g for g in GRIDS if not args.quick or g[0] in QUICK_GRIDS]
+    warped = [w for w in WARPED if not args.quick or w[0] in QUICK_WARPED]
     n_pairs = min(args.pairs, 1 << 14) if args.quick else args.pairs
     results = {}
     start = time.perf_counter()
@@ -255,7 +300,8 @@ def main() -> None:
             bound = cosine_weighted_rel_rmse(f, sym, wi[:, 2])
             pairs = (wi, wo, f)
             rows = factored_rows(material, pairs, sym, fac, args.samples)
-            rows += residual_rows(material, pairs, rows, RESIDUALS) + grid_rows(material, pairs, grids)
+            rows += residual_rows(material, pairs, rows, RESIDUALS) + warped_rows(material, pairs, warped)
+            rows += grid_rows(material, pairs, grids)
             results[path.stem] = (bound, rows)
             print_material(path.stem, bound, rows)
     summarize(results)
