@@ -76,8 +76,10 @@ def calibrate(instrument, poses: ArrayLike | None = None, repeats: int = 4) -> C
         batch = instrument.measure_batch(np.repeat(poses, repeats, axis=0))
     finally:
         instrument.sample = sample
-    weights = 1.0 / np.maximum(batch.uncertainty, 1e-300) ** 2
+    u = np.asarray(batch.uncertainty, dtype=np.float64)
+    noisy = np.all(u > 0.0, axis=0)  # per channel; otherwise the exact (u = 0) readings alone
+    weights = np.where(noisy, 1.0 / np.where(u > 0.0, u, 1.0) ** 2, u == 0.0)
     mean = np.sum(weights * batch.value, axis=0) / np.sum(weights, axis=0)
-    mean_u = 1.0 / np.sqrt(np.sum(weights, axis=0))
+    mean_u = np.where(noisy, 1.0 / np.sqrt(np.sum(weights, axis=0)), 0.0)
     factor = truth / mean
     return Calibration(factor=factor, uncertainty=factor * mean_u / mean, reference=truth)

@@ -177,6 +177,15 @@ def test_calibration_against_spectralon_recovers_absolute_values():
     assert isinstance(inst.sample, Lambertian) and inst.sample.albedo.tolist() == [0.2, 0.5, 0.8]
 
 
+def test_calibration_on_a_noise_free_instrument_is_exact_not_nan():
+    # zero uncertainties once made the inverse-variance weights infinite (inf / inf = NaN)
+    inst = ready(Lambertian([0.2, 0.5, 0.8]), InstrumentConfig.ideal(), seed=8)
+    cal = calibrate(inst)
+    assert np.all(np.isfinite(cal.factor)) and np.all(cal.uncertainty == 0.0)
+    r = inst.measure_batch(np.array([[20.0, 0.0, 35.0, 180.0]]) * DEG)
+    np.testing.assert_allclose(cal.apply(r.value[0]), np.array([0.2, 0.5, 0.8]) / math.pi, rtol=1e-9)
+
+
 def test_batch_validates_every_pose_first():
     inst = ready(Lambertian(0.5), STEADY)
     poses = np.array([[30, 0, 40, 180], [30, 0, 31, 0]], dtype=float) * DEG
