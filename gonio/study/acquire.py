@@ -32,7 +32,7 @@ from gonio.campaign.plan import ADAPTIVE_KINDS, build_plan, grid_readings
 from gonio.mockrig import instrument_config
 from gonio.schedule.motion import MotionModel
 from gonio.schedule import Scheduler
-from sim.instrument import VirtualInstrument, calibrate
+from sim.instrument import InstrumentConfig, VirtualInstrument, calibrate
 from sim.instrument.readout import FLAG_DARK as SIM_DARK
 from sim.instrument.readout import FLAG_SATURATED as SIM_SATURATED
 from tables.store import FLAG_DARK, FLAG_SATURATED, new_batch
@@ -68,9 +68,11 @@ class Acquisition:
     wall_s: float
 
 
-def ready_instrument(sample: Any, integration_s: float, seed: int) -> VirtualInstrument:
-    """A homed instrument with lamp on, shutter open and the given integration time."""
-    inst = VirtualInstrument(sample, config=instrument_config(False), seed=seed)
+def ready_instrument(sample: Any, integration_s: float, seed: int,
+                     config: InstrumentConfig | None = None) -> VirtualInstrument:
+    """A homed instrument (the campaigns' mock, or ``config``) with lamp on, shutter open and
+    the given integration time."""
+    inst = VirtualInstrument(sample, config=config or instrument_config(False), seed=seed)
     inst.home()
     inst.wait()
     inst.set_lamp(True)
@@ -143,7 +145,7 @@ def _drive(plan: Any, driver: _Driver, adaptive: bool) -> Any:
 
 
 def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], integration_s: float,
-            seed: int = 0) -> Acquisition:
+            seed: int = 0, config: InstrumentConfig | None = None) -> Acquisition:
     """Measure ``sample`` with the campaign ``plan`` at ``integration_s`` and grid it (``output``).
 
     Parameters
@@ -156,9 +158,13 @@ def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], int
         Detector integration time per reading (s): sets the noise.
     seed : int
         Instrument noise seed.
+    config : InstrumentConfig, optional
+        The instrument (default: the campaigns' mock, :func:`gonio.mockrig.instrument_config`);
+        for instance ``InstrumentConfig.ideal()`` or narrower cones
+        (:meth:`~sim.instrument.InstrumentConfig.with_cones`).
     """
     wall0 = time.perf_counter()
-    inst = ready_instrument(sample, integration_s, seed)
+    inst = ready_instrument(sample, integration_s, seed, config)
     model = MotionModel.from_config(inst.config)
     t0 = inst.now
     driver = _Driver(inst)
