@@ -66,10 +66,13 @@ def build_spec(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from gonio.study import run_study
+    from gonio.study.plots import summary_lines
 
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     result = run_study(build_spec(args), progress=progress)
     print(f"study of {result.spec['label']}: {len(result.rows)} points in {result.wall_s:.1f} s wall")
+    for line in summary_lines(result.rows):
+        print(f"  {line}")
     for name, path in result.files.items():
         print(f"  {name:10s} {pathlib.Path(path)}")
     return 0

@@ -74,11 +74,45 @@ MD_COLUMNS = ("plan", "resolution", "integration_s", "readings", "instrument_h",
               "cos_rel_rmse", "log_rmse", "albedo_error", "query_s_per_1e6", "pareto_time", "pareto_bytes")
 
 
+#: Errors the per-sample summary gives the instrument-hours of.
+SUMMARY_TARGETS = (0.05, 0.02)
+
+
+def _hours(r: Mapping[str, Any] | None) -> str:
+    if r is None:
+        return "not reached"
+    return f"{r['instrument_h']:.3f} h ({r['plan']} n={r['resolution']}, {r['codec']}, error {100 * r[ERROR]:.2f} %)"
+
+
+def summary_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Per error target: the instrument-hours of the cheapest point, and among tables (no
+    analytic fit) those of the best plan, of the reduced uniform grid and of the uniform 4-D
+    grid (when swept), with their ratios to the best."""
+    lines = []
+    tables = [r for r in rows if not str(r["codec"]).startswith("fit")]
+    for target in SUMMARY_TARGETS:
+        lines.append(f"{100 * target:g} %, any representation: {_hours(cheapest(rows, target))}")
+        best = cheapest(tables, target)
+        line = f"{100 * target:g} %, tables only (no analytic fit): best {_hours(best)}"
+        for plan, name in (("reduced", "reduced grid"), ("grid4", "uniform 4-D grid")):
+            pts = [r for r in tables if r["plan"] == plan]
+            if not pts:
+                continue
+            peer = cheapest(pts, target)
+            line += f"; {name} {_hours(peer)}"
+            if best is not None and peer is not None and best["instrument_h"] > 0:
+                line += f", {peer['instrument_h'] / best['instrument_h']:.1f}x the best"
+        lines.append(line)
+    return lines
+
+
 def write_markdown(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, spec: Mapping[str, Any],
                    wall_s: float) -> None:
-    """The points on either Pareto front as a Markdown table, with the study's settings."""
+    """The per-target summary, then the points on either Pareto front as a Markdown table."""
     keep = sorted((r for r in rows if r["pareto_time"] or r["pareto_bytes"]), key=lambda r: r["instrument_s"])
     lines = [f"# Study: {spec['label']} ({spec['preset']} preset)", "",
+             "Instrument-hours to reach each error against the sample:", "",
+             *[f"- {line}" for line in summary_lines(rows)], "",
              f"{len(rows)} points, {wall_s:.1f} s wall. Error = cosine-weighted relative RMSE over "
              f"{spec['metric_pairs']} direction pairs (θ < 80°). Query time per 1e6 queries extrapolated from "
              f"{spec['queries']} timed queries. All points: study.csv. Points on a Pareto front "
@@ -228,4 +262,4 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 __all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR",
-           "read_csv", "cheapest", "plot_fronts"]
+           "read_csv", "cheapest", "plot_fronts", "summary_lines", "SUMMARY_TARGETS"]

@@ -20,7 +20,13 @@ Plan kinds (each a campaign ``[plan]``, :data:`PLAN_KINDS`): ``full`` the half/d
 plan over the whole φd range (reciprocity and isotropy only), ``reduced`` the same with
 bilateral symmetry (half the φd range, half the readings), ``adaptive`` in-plane lines
 bisected at the specular peak (``n_initial`` = 2n + 1), ``scene`` the poses a small
-sphere scene needs (tolerance 40°/n).
+sphere scene needs (tolerance 40°/n), ``refine`` the adaptively refined tree of
+:mod:`gonio.plans.refine_plan` aiming at an estimated error of :data:`REFINE_ERROR_N` / n
+(8 % at n = 4, 2 % at n = 16; the ``iso3`` tree, folded like ``reduced``, for an isotropic
+sample), and ``grid4`` the uniform 4-D grid of n θ x 4n φ cells per direction, reduced by
+the sample's declared symmetries only (the reference a smart plan is measured against).
+The ``small`` and ``full`` presets sweep :data:`DEFAULT_PLANS`; ``grid4`` is asked for by
+name (it costs hours at n = 12).
 """
 
 from __future__ import annotations
@@ -34,7 +40,11 @@ from gonio.errors import UsageError
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RGL_DIR = ROOT.parent / "shared" / "data" / "measured" / "rgl"
 
-PLAN_KINDS = ("full", "reduced", "adaptive", "scene")
+PLAN_KINDS = ("full", "reduced", "adaptive", "scene", "refine", "grid4")
+#: The plans the presets sweep.
+DEFAULT_PLANS = ("full", "reduced", "adaptive", "scene", "refine")
+#: A ``refine`` point at resolution n aims at an estimated relative RMSE of REFINE_ERROR_N / n.
+REFINE_ERROR_N = 0.32
 METHODS = ("nearest", "linear", "cubic")
 #: Analytic samples known by name.
 SAMPLE_PRESETS: dict[str, dict[str, Any]] = {
@@ -49,10 +59,10 @@ _CODECS_SMALL = [{"codec": "lossless"}, {"codec": "quantized", "mode": "log-u16"
                  {"codec": "quantized", "mode": "float16"}, {"codec": "lowrank", "rank": 2},
                  {"codec": "fit", "model": "ggx", "max_cells": 1500}]
 PRESETS: dict[str, dict[str, Any]] = {
-    "small": {"resolutions": [4, 8], "plans": list(PLAN_KINDS), "integration_s": [0.01, 0.1],
+    "small": {"resolutions": [4, 8], "plans": list(DEFAULT_PLANS), "integration_s": [0.01, 0.1],
               "codecs": _CODECS_SMALL, "methods": ["nearest", "linear"], "queries": 10_000,
               "metric_pairs": 1 << 14, "images": False, "seed": 0},
-    "full": {"resolutions": [4, 8, 12, 16], "plans": list(PLAN_KINDS), "integration_s": [0.001, 0.1],
+    "full": {"resolutions": [4, 8, 12, 16], "plans": list(DEFAULT_PLANS), "integration_s": [0.001, 0.1],
              "codecs": _CODECS_SMALL + [{"codec": "lowrank", "rank": 4},
                                         {"codec": "quantized", "mode": "mantissa", "bits": 6},
                                         {"codec": "factored", "nodes": [90, 32, 32, 32]}],
@@ -184,4 +194,5 @@ def check_study(spec: Mapping[str, Any]) -> dict[str, Any]:
 
 
 __all__ = ["StudyError", "check_study", "sample_spec", "sample_label", "PRESETS", "SAMPLE_PRESETS", "PLAN_KINDS",
+           "DEFAULT_PLANS", "REFINE_ERROR_N",
            "METHODS", "RGL_DIR"]

@@ -35,7 +35,7 @@ from gonio.campaign.file import COMMON_PLAN
 from gonio.campaign.file import PLAN_KINDS as CAMPAIGN_PLANS
 from gonio.schema import check
 from gonio.study.acquire import Acquisition, acquire
-from gonio.study.spec import StudyError, check_study, sample_label, sample_spec
+from gonio.study.spec import REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
 
 #: Incidences (deg) of the adaptive in-plane lines.
 ADAPTIVE_THETA_I_DEG = [10.0, 30.0, 50.0, 70.0]
@@ -66,15 +66,19 @@ class StudyResult:
     wall_s: float = 0.0
 
 
-def campaign_plan(kind: str, n: int, reciprocal: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+def campaign_plan(kind: str, n: int, reciprocal: bool = True,
+                  isotropic: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
     """The campaign ``[plan]`` and ``[output]`` of a study plan kind at resolution ``n``.
 
-    The table is always a half/difference table of n x n x 2n cells (φd over [0, π)),
-    aligned with the readings for ``full``/``reduced`` and ``scene`` (which measures only the
-    nodes its scene's pairs interpolate from), kernel-gridded from the scattered readings
-    otherwise.  For a sample that does not declare reciprocity (``reciprocal=False``:
+    The table is a half/difference table of n x n x 2n cells (φd over [0, π)), aligned with
+    the readings for ``full``/``reduced`` and ``scene`` (which measures only the nodes its
+    scene's pairs interpolate from), kernel-gridded from the scattered readings for
+    ``adaptive``.  For a sample that does not declare reciprocity (``reciprocal=False``:
     measured data) it is the unfolded n x n x 4n ``halfdiff3u`` (φd over [0, 2π)), measured so.
+    ``refine`` keeps its own tree and ``grid4`` its own 4-D grid (:mod:`gonio.study.spec`).
     """
+    if kind in ("refine", "grid4"):
+        return _own_table_plan(kind, n, reciprocal, isotropic)
     phi_cells = 2 * n if reciprocal else 4 * n
     raw: dict[str, Any] = {"kind": "half_diff", "n_theta_h": n, "n_theta_d": n, "n_phi_d": phi_cells,
                            "reciprocal": reciprocal}
@@ -92,6 +96,19 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True) -> tuple[dict[str,
     shape = [] if raw["kind"] == "scene" else [n, n, phi_cells]
     output = {"param": param, "shape": shape, "pose": "commanded", "table": f"{kind}-{n}"}
     return plan, output
+
+
+def _own_table_plan(kind: str, n: int, reciprocal: bool, isotropic: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``refine`` and ``grid4``: plans whose table is their own (a tree; the grid's spherical4)."""
+    if kind == "refine":
+        raw = {"kind": "refine", "layout": "iso3" if isotropic else "aniso4", "target": REFINE_ERROR_N / n,
+               "safety": 1.0}
+    else:
+        raw = {"kind": "grid", "n_theta": n, "n_phi": 4 * n, "isotropic": isotropic, "reciprocal": reciprocal}
+    plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
+    if problems:  # the dicts above are fixed; a problem here is a bug
+        raise StudyError("; ".join(problems))
+    return plan, {"param": "auto", "shape": [], "pose": "commanded", "table": f"{kind}-{n}"}
 
 
 def codec_label(codec: Mapping[str, Any]) -> str:
@@ -142,6 +159,9 @@ def encoded_points(truth: Any, acq: Acquisition, spec: Mapping[str, Any]) -> lis
     """The codec x method points of one acquisition (codec ``none``: the table itself)."""
     from tables.codecs import encode
 
+    if not hasattr(acq.table, "with_method"):  # a refined tree: no codec or method applies to it
+        return [{"codec": "none", "method": "-", "bytes": int(acq.table.nbytes()), "encode_wall_s": 0.0,
+                 **measure_point(truth, acq.table, spec)}]
     out = []
     for codec in [{"codec": "none"}] + spec["codecs"]:
         params = {k: v for k, v in codec.items() if k != "codec"}
@@ -165,11 +185,13 @@ def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> l
     with single_threaded():
         for n in spec["resolutions"]:
             for kind in spec["plans"]:
-                plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)))
+                plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)),
+                                             bool(getattr(truth, "is_isotropic", False)))
                 for t_int in spec["integration_s"]:
                     acq = acquire(truth, plan, output, t_int, spec["seed"])
+                    valid = acq.table.counts()["measured"] if kind == "refine" else np.count_nonzero(acq.table.mask)
                     head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
-                            "readings": acq.readings, "valid_cells": int(np.count_nonzero(acq.table.mask)),
+                            "readings": acq.readings, "valid_cells": int(valid),
                             "instrument_s": acq.instrument_s, "instrument_h": acq.instrument_s / 3600.0,
                             "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
                     rows += [{**head, **p} for p in encoded_points(truth, acq, spec)]

@@ -61,9 +61,11 @@ def test_small_study_runs_quickly_and_writes_every_artefact(small):
 def test_csv_has_one_row_per_point_and_every_column(small):
     _, _, _, rows = small
     spec = check_study({"sample": "gold-ggx"})
-    acquisitions = len(spec["resolutions"]) * len(spec["plans"]) * len(spec["integration_s"])
+    tabled = [p for p in spec["plans"] if p != "refine"]  # a refine tree is one point (no codec, no method)
+    acquisitions = len(spec["resolutions"]) * len(tabled) * len(spec["integration_s"])
     per_acq = sum(1 if c["codec"] == "fit" else len(spec["methods"]) for c in spec["codecs"]) + len(spec["methods"])
-    assert len(rows) == acquisitions * per_acq
+    trees = len(spec["resolutions"]) * len(spec["integration_s"]) * ("refine" in spec["plans"])
+    assert len(rows) == acquisitions * per_acq + trees
     for col in ("instrument_s", "acquire_wall_s", "encode_wall_s", "query_wall_s", "queries_timed",
                 "query_s_per_1e6", "bytes", "cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error",
                 "scene_cos_rel_rmse", "pareto_time", "pareto_bytes"):
@@ -163,9 +165,27 @@ def test_cli_help_and_exit_statuses(tmp_path, capsys):
 
 def test_every_plan_kind_builds_a_campaign_plan():
     for kind in PRESETS["small"]["plans"]:
+        if kind == "refine":
+            continue
         plan, output = campaign_plan(kind, 4)
         shape = plan["shape"] if kind == "scene" else output["shape"]  # a scene plan measures its own layout
         assert plan["kind"] in ("half_diff", "adaptive", "scene") and shape == [4, 4, 8]
+    plan, _ = campaign_plan("refine", 16)
+    assert plan["kind"] == "refine" and plan["target"] == pytest.approx(0.02) and plan["layout"] == "iso3"
+    assert campaign_plan("refine", 8, reciprocal=False, isotropic=False)[0]["layout"] == "aniso4"
+    plan, output = campaign_plan("grid4", 6, reciprocal=False)
+    assert (plan["kind"], plan["n_theta"], plan["n_phi"], plan["reciprocal"], plan["isotropic"]) == (
+        "grid", 6, 24, False, True) and output["param"] == "auto"
+
+
+def test_small_study_sweeps_the_refine_plan_and_summarizes_hours(small):
+    _, _, out, rows = small
+    refine = [r for r in rows if r["plan"] == "refine"]
+    assert refine and {r["codec"] for r in refine} == {"none"} and all(r["method"] == "-" for r in refine)
+    by_n = {int(r["resolution"]): float(r["cos_rel_rmse"]) for r in refine}
+    assert by_n[8] < by_n[4] < 0.1  # targets 8 % and 4 %: the finer target gives the smaller error
+    md = (out / "study.md").read_text()
+    assert "5 %, tables only (no analytic fit): best" in md and "reduced grid" in md
 
 
 @pytest.mark.skipif(not (RGL / "colodur_napoli_4f_rgb.bsdf").is_file(), reason="RGL data not present")
