@@ -73,12 +73,12 @@ def read_refined_group(f: h5py.File, name: str) -> RefinedTable:
         wl = np.asarray(g.attrs.get("wavelengths_nm", []), dtype=float)
         if base.ndim != 1 or base.dtype.kind not in "iu":
             raise StoreError(path, f"{where}@base", f"must be a 1-D integer array; got {base!r}")
+        max_level, provenance = int_attr(path, g, "max_level"), json_attr(path, g, "provenance_json")
         try:
             layout = RefinedLayout(str_attr(g, "layout"), float(g.attrs.get("theta_max", np.nan)))
-            table = RefinedTable(layout, base.tolist(), int_attr(path, g, "max_level"), values=values,
-                                 status=status, name=name, wavelengths_nm=tuple(wl) if wl.size else None,
-                                 description=str_attr(g, "description"),
-                                 provenance=json_attr(path, g, "provenance_json"), **arrays)
+            table = RefinedTable(layout, base.tolist(), max_level, values=values, status=status, name=name,
+                                 wavelengths_nm=tuple(wl) if wl.size else None,
+                                 description=str_attr(g, "description"), provenance=provenance, **arrays)
         except (TableError, ValueError, TypeError) as exc:
             raise StoreError(path, where, str(exc)) from None
         if np.any(table.status == PENDING):

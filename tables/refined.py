@@ -170,6 +170,8 @@ class RefinedTable:
             raise TableError("only leaf cells can be split, and no axis past max_level")
         if np.any(self.status == PENDING):
             raise TableError("measure the pending nodes before splitting further")
+        if not len(cells):
+            return np.zeros(0, dtype=np.int64)
         n_before, origins, levels, parents, firsts = len(self.lattice), [], [], [], []
         count = len(self.origin)
         for mask in np.unique(masks):
@@ -219,13 +221,16 @@ class RefinedTable:
         """Blind nodes without a value: mean of their known base-grid neighbours, repeated."""
         todo = ids[~np.all(np.isfinite(self.values[ids]), axis=1)]
         step = 1 << self.max_level
+        ext = np.asarray(self.base, dtype=np.int64) << self.max_level
         offsets = np.concatenate([np.eye(self.layout.ndim, dtype=np.int64), -np.eye(self.layout.ndim, dtype=np.int64)])
         for _ in range(sum(self.base) + 1):
             if not todo.size:
                 return
             done = []
             for i in todo:
-                keys = self._keys(self.lattice[i] + step * offsets).tolist()
+                around = self.lattice[i] + step * offsets
+                around = around[np.all(self.layout.periodic | ((around >= 0) & (around <= ext)), axis=1)]
+                keys = self._keys(around).tolist()
                 near = [self._index[k] for k in keys if k in self._index]
                 vals = self.values[near][np.all(np.isfinite(self.values[near]), axis=1)] if near else []
                 if len(vals):
@@ -258,6 +263,8 @@ class RefinedTable:
 
     def eval_coords(self, x: ArrayLike) -> Array:
         """Interpolated values at coordinates ``x`` (..., d) in rad: (..., C); NaN rows stay NaN."""
+        if len(self.origin) < np.prod(self.base):
+            raise TableError("refined table: no cells to evaluate (an empty skeleton)")
         x = np.asarray(x, dtype=np.float64)
         lead, d = x.shape[:-1], self.layout.ndim
         flat = x.reshape(-1, d)
@@ -288,6 +295,9 @@ class RefinedTable:
 
     def _check(self) -> None:
         d, n, m = self.layout.ndim, len(self.lattice), len(self.origin)
+        if len(self.base) != d or min(self.base, default=0) < 1 or not 0 <= self.max_level <= MAX_LEVEL:
+            raise TableError(f"refined table: base must be {d} integers >= 1 and max_level in [0, {MAX_LEVEL}]; "
+                             f"got {self.base!r}, {self.max_level!r}")
         shapes = {"lattice": (self.lattice.shape, (n, d)), "status": (self.status.shape, (n,)),
                   "origin": (self.origin.shape, (m, d)), "level": (self.level.shape, (m, d)),
                   "child": (self.child.shape, (m,)), "split": (self.split.shape, (m,)),
@@ -304,6 +314,16 @@ class RefinedTable:
                   or self.level.min() < 0 or self.split.min() < 0 or self.split.max() >= 1 << d
                   or np.any((self.child >= 0) != (self.split > 0))):
             raise TableError("refined table: a cell refers to a node, child, parent, level or split out of range")
+        inner = np.flatnonzero(self.child >= 0)
+        count = 1 << np.sum((self.split[inner, None] >> np.arange(d)) & 1, axis=1)
+        roots = int(np.prod(self.base))
+        if (m or n) and m < roots:
+            raise TableError(f"refined table: {m} cells cannot hold the {roots} roots of base {self.base}")
+        if np.any(self.child[inner] <= inner) or np.any(self.child[inner] + count > m):
+            raise TableError(f"refined table: a split cell's children must follow it within the {m} cells")
+        kids = np.repeat(self.child[inner] - np.cumsum(count) + count, count) + np.arange(count.sum())
+        if np.any(self.parent[kids] != np.repeat(inner, count)) or np.any(self.parent[:roots] != -1):
+            raise TableError("refined table: a cell's parent is not the cell it was split from")
         if np.any(self.status > FILLED):
             raise TableError("refined table: node status must be 0 (pending), 1 (measured) or 2 (filled)")
         known = self.status != PENDING
