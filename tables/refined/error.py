@@ -9,7 +9,7 @@ Two estimates of a leaf's mean-square interpolation error, from the nodes the ta
 * **surplus** (:func:`surplus`): how far the parent's multilinear interpolant missed the
   leaf's own corners (the hierarchical surplus; H.-J. Bungartz & M. Griebel, "Sparse
   grids", Acta Numerica 13, 2004, Sec. 3.1), the parent's error, divided by what one more
-  split gained last time (the surplus ratio to the grandparent, clamped to [1/2, 1]).
+  split gained last time (the surplus ratio to the grandparent, its square clamped to [1/16, 1]: :data:`R2_MIN`).
 
 A leaf's E_c² is the larger of the two (each times its mean-square factor), times w V, the
 error metric's density (:meth:`~tables.refined.layout.RefinedLayout.density`) at the centre
@@ -40,7 +40,7 @@ BUBBLE_MEAN_SQUARE = 0.5
 #: The curvature estimate's factor: |D| / 8 is each edge's largest error, summed over axes;
 #: the mean square over the cell is about a fifth of that bound's square (calibrated on GGX
 #: conductors and the RGL materials, where the estimate then stays within a factor 1.5 of
-#: the error against the sample: ``bench/bench_refined.py``).
+#: the error against the sample: ``bench/bench_refine.py``).
 CURVATURE_MEAN_SQUARE = 0.2
 #: Smallest surplus ratio² a split is assumed to gain (1/16: a resolved function, error ∝ h²).
 R2_MIN = 1.0 / 16.0
@@ -144,7 +144,7 @@ def leaf_error(table: RefinedTable, leaves: NDArray[np.int64]) -> tuple[Array, N
 
     The error is the larger of :data:`CURVATURE_MEAN_SQUARE` (Σ_k e_k)² (:func:`curvature`)
     and :data:`BUBBLE_MEAN_SQUARE` S r² (S the :func:`surplus`, r² = S / S_parent clamped to
-    [1/4, 1]; 1/4 without a grandparent).  The axes are those whose e_k reaches
+    [:data:`R2_MIN` = 1/16, 1]; 1/4 without a grandparent).  The axes are those whose e_k reaches
     :data:`AXIS_SHARE` of the largest, among those not yet at ``max_level``; where the
     curvature sees nothing, the parent's split axes.
     """

@@ -263,12 +263,10 @@ class RefinedTable:
 
     def eval_coords(self, x: ArrayLike) -> Array:
         """Interpolated values at coordinates ``x`` (..., d) in rad: (..., C); NaN rows stay NaN."""
-        if len(self.origin) < np.prod(self.base):
-            raise TableError("refined table: no cells to evaluate (an empty skeleton)")
         x = np.asarray(x, dtype=np.float64)
         lead, d = x.shape[:-1], self.layout.ndim
         if not len(self.origin) or not self.channels:
-            raise TableError("refined table: nothing to evaluate yet (no cells or no readings)")
+            raise TableError("refined table: no cells to evaluate yet (an empty skeleton, or no readings)")
         if x.shape[-1:] != (d,):
             raise TableError(f"refined table: coordinates must be (..., {d}) for {self.layout.axes}; got {x.shape}")
         flat = x.reshape(-1, d)
@@ -318,16 +316,6 @@ class RefinedTable:
                   or self.level.min() < 0 or self.split.min() < 0 or self.split.max() >= 1 << d
                   or np.any((self.child >= 0) != (self.split > 0))):
             raise TableError("refined table: a cell refers to a node, child, parent, level or split out of range")
-        inner = np.flatnonzero(self.child >= 0)
-        count = 1 << np.sum((self.split[inner, None] >> np.arange(d)) & 1, axis=1)
-        roots = int(np.prod(self.base))
-        if (m or n) and m < roots:
-            raise TableError(f"refined table: {m} cells cannot hold the {roots} roots of base {self.base}")
-        if np.any(self.child[inner] <= inner) or np.any(self.child[inner] + count > m):
-            raise TableError(f"refined table: a split cell's children must follow it within the {m} cells")
-        kids = np.repeat(self.child[inner] - np.cumsum(count) + count, count) + np.arange(count.sum())
-        if np.any(self.parent[kids] != np.repeat(inner, count)) or np.any(self.parent[:roots] != -1):
-            raise TableError("refined table: a cell's parent is not the cell it was split from")
         if np.any(self.status > FILLED):
             raise TableError("refined table: node status must be 0 (pending), 1 (measured) or 2 (filled)")
         known = self.status != PENDING
@@ -351,21 +339,24 @@ def tree_problem(t: RefinedTable) -> str:
     roots = int(np.prod(t.base))
     ext = np.asarray(t.base, dtype=np.int64) << t.max_level
     grid = np.asarray(list(itertools.product(*[range(b) for b in t.base])), dtype=np.int64).reshape(-1, d)
-    if m < roots or np.any(t.parent[:roots] != -1) or np.any(t.level[:roots]) or not np.array_equal(
-            t.origin[:roots], grid << t.max_level):
+    if m < roots:
+        return f"{m} cells cannot hold the {roots} roots of base {t.base}"
+    if np.any(t.parent[:roots] != -1):
+        return f"a cell's parent is not the cell it was split from (the roots 0 … {roots - 1} have none)"
+    if np.any(t.level[:roots]) or not np.array_equal(t.origin[:roots], grid << t.max_level):
         return f"cells 0 … {roots - 1} must be the base grid's roots"
     axis_bits = (t.split[:, None] >> np.arange(d - 1, -1, -1)) & 1  # (M, d)
     n_child = np.where(t.child >= 0, 1 << axis_bits.sum(axis=1), 0)
     inner = np.flatnonzero(t.child >= 0)
     if np.any(t.child[inner] <= inner) or np.any(t.child[inner] + n_child[inner] > m):
-        return "a split cell's children must come after it and exist"
+        return f"a split cell's children must follow it within the {m} cells"
     j = np.arange(roots, m)
     p = t.parent[j]
     if np.any(p < 0) or np.any(p >= j) or np.any(t.child[p] < 0):
-        return "a cell's parent must be an earlier, split cell"
+        return "a cell's parent is not the cell it was split from (an earlier, split cell)"
     r = j - t.child[p]
     if np.any(r < 0) or np.any(r >= n_child[p]) or not np.array_equal(np.bincount(p, minlength=m)[:m], n_child):
-        return "a split cell's children must be exactly the cells that name it as parent"
+        return "a cell's parent is not the cell it was split from (its children are the cells naming it)"
     if np.any(t.level[j] != t.level[p] + axis_bits[p]):
         return "a child's levels must be its parent's plus one along the split axes"
     rank = np.cumsum(axis_bits[p][:, ::-1], axis=1)[:, ::-1] - 1  # the child-index bit of each split axis

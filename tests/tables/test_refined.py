@@ -14,11 +14,11 @@ from hypothesis import strategies as st
 
 from gonio.poses import directions
 from tables import StoreError, TableError
-from tables.h5refined import load_refined, read_refined_group, write_refined_group
+from tables.refined.store import load_refined, read_refined_group, write_refined_group
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 from tables.refined import FILLED, MAX_LEVEL, MEASURED, PENDING, RefinedTable
-from tables.refined_error import curvature, estimate, leaf_error, marked, surplus
-from tables.refined_layout import LAYOUT_NAMES, METRIC_THETA_MAX, TWO_PI, RefinedLayout
+from tables.refined.error import curvature, estimate, leaf_error, marked, surplus
+from tables.refined.layout import LAYOUT_NAMES, METRIC_THETA_MAX, TWO_PI, RefinedLayout
 from tables.store import CampaignStore
 
 BASES = {"iso3": (2, 2, 2), "iso3u": (2, 2, 3), "aniso4": (2, 2, 1, 2)}
@@ -436,6 +436,11 @@ def test_constructor_rejects_inconsistent_arrays():
         (changed("child", inner[-1], m - 1), "children must follow it within"),
         (changed("parent", table.child[inner[0]], inner[-1] if inner[-1] != inner[0] else 0), "parent is not"),
         (changed("parent", 0, 1), "parent is not"),
+        # ... and each child in its place: levels, origin inside its half, corners at its corners
+        (changed("level", (m - 1, 0), table.level[m - 1, 0] - 1), "levels must be its parent's"),
+        (changed("origin", (m - 1, 0), table.origin[m - 1, 0] + 1), "in its parent's half"),
+        (changed("corners", (m - 1, 0), table.corners[m - 1, 1]), "corner nodes must sit at its corners"),
+        (changed("lattice", (0, 0), -1), "outside the lattice"),
         (dict(base=(9, 9, 9)), r"\d+ cells cannot hold the 729 roots"),
         (dict(base=(2, 2)), "base must be 3 integers"),
         (dict(base=(2, 2, 0)), "base must be 3 integers"),
