@@ -81,7 +81,7 @@ SUMMARY_TARGETS = (0.05, 0.02)
 def _hours(r: Mapping[str, Any] | None) -> str:
     if r is None:
         return "not reached"
-    return f"{r['instrument_h']:.3f} h ({r['plan']} n={r['resolution']}, {r['codec']}, error {100 * r[ERROR]:.2f} %)"
+    return f"{r['instrument_h']:.3f} h ({r['plan']} n={int(r['resolution'])}, {r['codec']}, error {100 * r[ERROR]:.2f} %)"
 
 
 def summary_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -99,9 +99,16 @@ def summary_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
             if not pts:
                 continue
             peer = cheapest(pts, target)
-            line += f"; {name} {_hours(peer)}"
-            if best is not None and peer is not None and best["instrument_h"] > 0:
-                line += f", {peer['instrument_h'] / best['instrument_h']:.1f}x the best"
+            if peer is not None:
+                line += f"; {name} {_hours(peer)}"
+                if best is not None and best["instrument_h"] > 0:
+                    line += f", {peer['instrument_h'] / best['instrument_h']:.1f}x the best"
+                continue
+            top = min(pts, key=lambda r: (r[ERROR], r["instrument_h"]))
+            line += (f"; {name} not reached (at best {100 * top[ERROR]:.2f} % in {top['instrument_h']:.3f} h, "
+                     f"n={int(top['resolution'])})")
+            if best is not None and best["instrument_h"] > 0:
+                line += f", > {top['instrument_h'] / best['instrument_h']:.1f}x the best"
         lines.append(line)
     return lines
 
