@@ -81,7 +81,8 @@ SUMMARY_TARGETS = (0.05, 0.02)
 def _hours(r: Mapping[str, Any] | None) -> str:
     if r is None:
         return "not reached"
-    return f"{r['instrument_h']:.3f} h ({r['plan']} n={int(r['resolution'])}, {r['codec']}, error {100 * r[ERROR]:.2f} %)"
+    return (f"{r['instrument_h']:.3f} h ({r['plan']} n={int(r['resolution'])}, {r['codec']}, "
+            f"error {100 * r[ERROR]:.2f} %)")
 
 
 def summary_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
