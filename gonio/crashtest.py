@@ -47,7 +47,8 @@ SLOW_MACHINE = "\n[instrument]\ntimeout_s = 10.0\n"
 #: The example campaigns the harness kills, with the grid sizes that keep one run short.
 EXAMPLES = (("half_diff.toml", "half_diff.h5", {"n_theta_h": 4, "n_theta_d": 4, "n_phi_d": 4}),
             ("grid_reduced.toml", "grid_reduced.h5", {}),
-            ("warped.toml", "warped.h5", {"n_theta_h": 16, "n_theta_i": 3, "resolution": 6}))
+            ("warped.toml", "warped.h5", {"n_theta_h": 16, "n_theta_i": 3, "resolution": 6}),
+            ("refine.toml", "refine.h5", {"max_level": 3}))
 
 #: Log fields compared bit for bit (``t_wall`` is wall time; ``batch``, ``batch_rows`` depend on the cut).
 LOG_FIELDS = ("seq", "commanded", "actual", "value", "uncertainty", "range", "flags", "t_instrument")
@@ -139,8 +140,8 @@ def _wait(pid: int, timeout_s: float) -> int | None:
     return None
 
 
-#: Groups of a campaign file that hold results (grid tables, warped tables, NDFs).
-RESULT_ROOTS = ("tables", "warped", "ndf")
+#: Groups of a campaign file that hold results (grid tables, warped tables, NDFs, refined trees).
+RESULT_ROOTS = ("tables", "warped", "ndf", "refined")
 
 
 def _results(path: pathlib.Path) -> dict[str, np.ndarray]:
@@ -163,7 +164,7 @@ def _has_result(arrays: dict[str, np.ndarray], table: str) -> bool:
 
 
 def _snapshot(path: pathlib.Path, table: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The log rows and every result array of a finished campaign file (grid, warped or NDF)."""
+    """The log rows and every result array of a finished campaign file (grid, warped, NDF or refined)."""
     from tables.store import CampaignReader
 
     with CampaignReader(path) as reader:
@@ -224,7 +225,7 @@ def _opens(path: pathlib.Path) -> str:
         with tables.open(path) as tf:
             for name in tf:
                 tf[name]
-        _results(path)  # every grid, warped and NDF dataset reads
+        _results(path)  # every grid, warped, NDF and refined dataset reads
     except Exception as exc:  # noqa: BLE001 - any failure to open is the finding
         return f"{type(exc).__name__}: {exc}"
     return ""

@@ -123,7 +123,9 @@ def test_duplicated_replies_are_never_taken_at_memory_speed(truth):
         wrong = check_identify_and_count(detector, truth, 3000, seed=1)
         assert wrong == []
         assert truth.firmware["detector"].faults.counts["duplicate"] >= 3000
-        assert detector.stats.stale_replies > 1000  # the duplicates were seen, and skipped
+        # the duplicates were seen, and skipped (how many reach the reader, rather than arriving
+        # between requests, depends on the machine's load: 357 of 3000 on a loaded 2-core run)
+        assert detector.stats.stale_replies > 100
         assert detector.stats.retries == 0
 
 
