@@ -74,7 +74,7 @@ def _other_lines(path: str) -> list[str]:
             c = t.counts()
             lines.append(f"refined {name:7s} {t.layout.name} tree over {t.layout.axes}: {c['nodes']} nodes "
                          f"({c['measured']} measured, {c['filled']} filled), {c['leaves']} leaves, depth "
-                         f"{c['depth']}, {t.channels} channel(s), {t.nbytes():,} bytes")
+                         f"{c['depth']}, {t.channels} channel(s), {t.nbytes:,} bytes")
         else:
             p, th, _, sh, sw = t.values.shape
             lines.append(f"warped {name:8s} {th} θi x {p} φi incidences, {sh}x{sw} nodes each: "

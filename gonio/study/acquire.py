@@ -11,7 +11,7 @@ readout of every reading, and the Spectralon calibration the plan asks for first
 instrument (the first move included, homing and lamp warm-up not) to the end of the last
 integration, as the runner ends it.  Readings are calibrated and
 gridded by :func:`gonio.campaign.plan.grid_readings`, as at the end of a campaign (a
-``refine`` plan builds its table itself).
+``refine`` plan builds its tree itself, and a ``warped`` plan's readings make a WarpedTable).
 
 Plans whose poses do not depend on the readings are measured in one
 :meth:`~sim.instrument.VirtualInstrument.measure_batch` call (bit-identical to measuring
@@ -48,9 +48,10 @@ class Acquisition:
 
     Attributes
     ----------
-    table : Table or RefinedTable
+    table : Table, RefinedTable or WarpedTable
         The gridded, calibrated table (``output`` param of the plan); a ``refine`` plan's
-        own :class:`~tables.refined.RefinedTable`.
+        own :class:`~tables.refined.RefinedTable`; a ``warped`` plan's
+        :class:`~tables.warped.WarpedTable`.
     readings : int
         Measurement readings (calibration readings not counted).
     instrument_s : float
@@ -172,8 +173,20 @@ def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], int
     rows = driver.rows()
     instrument_s = float(rows["t_instrument"][-1]) + integration_s - t0
     motion_s = model.path_time(rows["commanded"])
-    table = result.table if plan["kind"] == "refine" else grid_readings(rows, plan, output)
-    return Acquisition(table, len(rows), instrument_s, motion_s, time.perf_counter() - wall0)
+    return Acquisition(_table(plan, result, rows, output), len(rows), instrument_s, motion_s,
+                       time.perf_counter() - wall0)
+
+
+def _table(plan: Mapping[str, Any], result: Any, rows: NDArray, output: Mapping[str, Any]) -> Any:
+    """The acquisition's table: a refine plan's tree, a warped plan's WarpedTable (blind
+    nodes filled, :func:`tables.warped_fill.from_partial_readings`), else the gridded readings."""
+    if plan["kind"] == "refine":
+        return result.table
+    if plan["kind"] == "warped":
+        from tables.warped_fill import from_partial_readings
+
+        return from_partial_readings(result.grid, result.f_r, result.measured)
+    return grid_readings(rows, plan, output)
 
 
 __all__ = ["Acquisition", "acquire", "ready_instrument", "CALIBRATION_REPEATS"]

@@ -23,8 +23,12 @@ bisected at the specular peak (``n_initial`` = 2n + 1), ``scene`` the poses a sm
 sphere scene needs (tolerance 40°/n), ``refine`` the adaptively refined tree of
 :mod:`gonio.plans.refine_plan` aiming at an estimated error of :data:`REFINE_ERROR_N` / n
 (8 % at n = 4, 2 % at n = 16; the ``iso3`` tree, folded like ``reduced``, for an isotropic
-sample), and ``grid4`` the uniform 4-D grid of n θ x 4n φ cells per direction, reduced by
-the sample's declared symmetries only (the reference a smart plan is measured against).
+sample), ``warped`` the RGL acquisition (:mod:`gonio.plans.warped_plan`: a 32-node retro
+NDF pass, then an n x n unit square per incidence at max(3, n/2) incidences over [0, 80°];
+skipped for a sample without a lobe), and ``grid4`` the uniform 4-D grid of n θ x 4n φ
+cells per direction, reduced by the sample's declared symmetries only (the reference a
+smart plan is measured against).  Grid codecs apply to the half/difference and 4-D tables,
+``warped-codes`` to the warped ones; a refine tree is stored as it is.
 The ``small`` and ``full`` presets sweep :data:`DEFAULT_PLANS`; ``grid4`` is asked for by
 name (it costs hours at n = 12).
 """
@@ -40,9 +44,9 @@ from gonio.errors import UsageError
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RGL_DIR = ROOT.parent / "shared" / "data" / "measured" / "rgl"
 
-PLAN_KINDS = ("full", "reduced", "adaptive", "scene", "refine", "grid4")
+PLAN_KINDS = ("full", "reduced", "adaptive", "scene", "refine", "warped", "grid4")
 #: The plans the presets sweep.
-DEFAULT_PLANS = ("full", "reduced", "adaptive", "scene", "refine")
+DEFAULT_PLANS = ("full", "reduced", "adaptive", "scene", "refine", "warped")
 #: A ``refine`` point at resolution n aims at an estimated relative RMSE of REFINE_ERROR_N / n.
 REFINE_ERROR_N = 0.32
 METHODS = ("nearest", "linear", "cubic")
@@ -57,7 +61,7 @@ SAMPLE_PRESETS: dict[str, dict[str, Any]] = {
 }
 _CODECS_SMALL = [{"codec": "lossless"}, {"codec": "quantized", "mode": "log-u16"},
                  {"codec": "quantized", "mode": "float16"}, {"codec": "lowrank", "rank": 2},
-                 {"codec": "fit", "model": "ggx", "max_cells": 1500}]
+                 {"codec": "fit", "model": "ggx", "max_cells": 1500}, {"codec": "warped-codes", "step": 0.0625}]
 PRESETS: dict[str, dict[str, Any]] = {
     "small": {"resolutions": [4, 8], "plans": list(DEFAULT_PLANS), "integration_s": [0.01, 0.1],
               "codecs": _CODECS_SMALL, "methods": ["nearest", "linear"], "queries": 10_000,

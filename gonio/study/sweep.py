@@ -32,6 +32,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from gonio.campaign.file import COMMON_PLAN
+from gonio.errors import NDFRecoveryError, NoLobeError
 from gonio.campaign.file import PLAN_KINDS as CAMPAIGN_PLANS
 from gonio.schema import check
 from gonio.study.acquire import Acquisition, acquire
@@ -77,7 +78,7 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True,
     measured data) it is the unfolded n x n x 4n ``halfdiff3u`` (φd over [0, 2π)), measured so.
     ``refine`` keeps its own tree and ``grid4`` its own 4-D grid (:mod:`gonio.study.spec`).
     """
-    if kind in ("refine", "grid4"):
+    if kind in ("refine", "warped", "grid4"):
         return _own_table_plan(kind, n, reciprocal, isotropic)
     phi_cells = 2 * n if reciprocal else 4 * n
     raw: dict[str, Any] = {"kind": "half_diff", "n_theta_h": n, "n_theta_d": n, "n_phi_d": phi_cells,
@@ -99,10 +100,14 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True,
 
 
 def _own_table_plan(kind: str, n: int, reciprocal: bool, isotropic: bool) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``refine`` and ``grid4``: plans whose table is their own (a tree; the grid's spherical4)."""
+    """``refine``, ``warped`` and ``grid4``: plans whose table is their own (a tree, a
+    WarpedTable, the grid's spherical4)."""
     if kind == "refine":
         raw = {"kind": "refine", "layout": "iso3" if isotropic else "aniso4", "target": REFINE_ERROR_N / n,
                "safety": 1.0}
+    elif kind == "warped":
+        raw = {"kind": "warped", "resolution": max(n, 4), "n_theta_i": max(3, n // 2), "n_theta_h": 32,
+               "theta_max_deg": 80.0}
     else:
         raw = {"kind": "grid", "n_theta": n, "n_phi": 4 * n, "isotropic": isotropic, "reciprocal": reciprocal}
     plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
@@ -159,11 +164,10 @@ def encoded_points(truth: Any, acq: Acquisition, spec: Mapping[str, Any]) -> lis
     """The codec x method points of one acquisition (codec ``none``: the table itself)."""
     from tables.codecs import encode
 
-    if not hasattr(acq.table, "with_method"):  # a refined tree: no codec or method applies to it
-        return [{"codec": "none", "method": "-", "bytes": int(acq.table.nbytes()), "encode_wall_s": 0.0,
-                 **measure_point(truth, acq.table, spec)}]
+    if not hasattr(acq.table, "with_method"):  # a tree or a warped table: only its own codecs apply
+        return own_table_points(truth, acq.table, spec)
     out = []
-    for codec in [{"codec": "none"}] + spec["codecs"]:
+    for codec in [{"codec": "none"}] + [c for c in spec["codecs"] if c["codec"] not in OWN_TABLE_CODECS]:
         params = {k: v for k, v in codec.items() if k != "codec"}
         for method in _methods(codec, spec["methods"]):
             table = acq.table.with_method(spec["methods"][0] if method == "-" else method)
@@ -174,6 +178,33 @@ def encoded_points(truth: Any, acq: Acquisition, spec: Mapping[str, Any]) -> lis
                 nbytes, wall = int(brdf.nbytes), brdf.encode_seconds
             out.append({"codec": codec_label(codec), "method": method, "bytes": nbytes, "encode_wall_s": wall,
                         **measure_point(truth, brdf, spec)})
+    return out
+
+
+#: Codecs of warped tables (the others encode grid tables).
+OWN_TABLE_CODECS = ("warped-codes",)
+
+
+def valid_nodes(table: Any) -> int:
+    """Measured cells of a grid table, measured nodes of a tree or a warped table."""
+    if hasattr(table, "counts"):
+        return int(table.counts()["measured"])
+    return int(np.count_nonzero(table.valid if hasattr(table, "valid") else table.mask))
+
+
+def own_table_points(truth: Any, table: Any, spec: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The points of a refine tree (stored as it is) or a WarpedTable (as it is, and under
+    each ``warped-codes`` entry of the spec): method ``-``, their own interpolation."""
+    from tables.codecs import encode
+    from tables.warped import WarpedTable
+
+    out = [{"codec": "none", "method": "-", "bytes": int(table.nbytes), "encode_wall_s": 0.0,
+            **measure_point(truth, table, spec)}]
+    for codec in spec["codecs"] if isinstance(table, WarpedTable) else []:
+        if codec["codec"] in OWN_TABLE_CODECS:
+            enc = encode(table, codec["codec"], **{k: v for k, v in codec.items() if k != "codec"})
+            out.append({"codec": codec_label(codec), "method": "-", "bytes": int(enc.nbytes),
+                        "encode_wall_s": enc.encode_seconds, **measure_point(truth, enc, spec)})
     return out
 
 
@@ -188,8 +219,13 @@ def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> l
                 plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)),
                                              bool(getattr(truth, "is_isotropic", False)))
                 for t_int in spec["integration_s"]:
-                    acq = acquire(truth, plan, output, t_int, spec["seed"])
-                    valid = acq.table.counts()["measured"] if kind == "refine" else np.count_nonzero(acq.table.mask)
+                    try:
+                        acq = acquire(truth, plan, output, t_int, spec["seed"])
+                    except (NoLobeError, NDFRecoveryError) as exc:  # a warped plan on a diffuse sample
+                        if progress:
+                            progress(f"{kind} n={n} t={t_int:g} s: skipped ({exc})")
+                        continue
+                    valid = valid_nodes(acq.table)
                     head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
                             "readings": acq.readings, "valid_cells": int(valid),
                             "instrument_s": acq.instrument_s, "instrument_h": acq.instrument_s / 3600.0,

@@ -284,6 +284,7 @@ class RefinedTable:
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
         return self.eval_coords(self.layout.coords(wi, wo))
 
+    @property
     def nbytes(self) -> int:
         """Bytes of what the table stores (lattice, values, status and the cell tree)."""
         return int(sum(a.nbytes for a in (self.lattice, self.values, self.status, self.origin, self.level,

@@ -61,11 +61,12 @@ def test_small_study_runs_quickly_and_writes_every_artefact(small):
 def test_csv_has_one_row_per_point_and_every_column(small):
     _, _, _, rows = small
     spec = check_study({"sample": "gold-ggx"})
-    tabled = [p for p in spec["plans"] if p != "refine"]  # a refine tree is one point (no codec, no method)
-    acquisitions = len(spec["resolutions"]) * len(tabled) * len(spec["integration_s"])
-    per_acq = sum(1 if c["codec"] == "fit" else len(spec["methods"]) for c in spec["codecs"]) + len(spec["methods"])
-    trees = len(spec["resolutions"]) * len(spec["integration_s"]) * ("refine" in spec["plans"])
-    assert len(rows) == acquisitions * per_acq + trees
+    # grid tables: every grid codec x method; a refine tree: one point; a warped table: itself and its codes
+    grid_codecs = [c for c in spec["codecs"] if c["codec"] != "warped-codes"]
+    per_plan = {"refine": 1, "warped": 1 + len(spec["codecs"]) - len(grid_codecs)}
+    per_grid = sum(1 if c["codec"] == "fit" else len(spec["methods"]) for c in grid_codecs) + len(spec["methods"])
+    runs = len(spec["resolutions"]) * len(spec["integration_s"])
+    assert len(rows) == runs * sum(per_plan.get(p, per_grid) for p in spec["plans"])
     for col in ("instrument_s", "acquire_wall_s", "encode_wall_s", "query_wall_s", "queries_timed",
                 "query_s_per_1e6", "bytes", "cos_rel_rmse", "log_rmse", "max_rel_error", "albedo_error",
                 "scene_cos_rel_rmse", "pareto_time", "pareto_bytes"):
@@ -165,7 +166,7 @@ def test_cli_help_and_exit_statuses(tmp_path, capsys):
 
 def test_every_plan_kind_builds_a_campaign_plan():
     for kind in PRESETS["small"]["plans"]:
-        if kind == "refine":
+        if kind in ("refine", "warped"):
             continue
         plan, output = campaign_plan(kind, 4)
         shape = plan["shape"] if kind == "scene" else output["shape"]  # a scene plan measures its own layout
@@ -173,6 +174,8 @@ def test_every_plan_kind_builds_a_campaign_plan():
     plan, _ = campaign_plan("refine", 16)
     assert plan["kind"] == "refine" and plan["target"] == pytest.approx(0.02) and plan["layout"] == "iso3"
     assert campaign_plan("refine", 8, reciprocal=False, isotropic=False)[0]["layout"] == "aniso4"
+    plan, _ = campaign_plan("warped", 8)
+    assert (plan["kind"], plan["resolution"], plan["n_theta_i"], plan["theta_max_deg"]) == ("warped", 8, 4, 80.0)
     plan, output = campaign_plan("grid4", 6, reciprocal=False)
     assert (plan["kind"], plan["n_theta"], plan["n_phi"], plan["reciprocal"], plan["isotropic"]) == (
         "grid", 6, 24, False, True) and output["param"] == "auto"
@@ -186,6 +189,13 @@ def test_small_study_sweeps_the_refine_plan_and_summarizes_hours(small):
     assert by_n[8] < by_n[4] < 0.1  # targets 8 % and 4 %: the finer target gives the smaller error
     md = (out / "study.md").read_text()
     assert "5 %, tables only (no analytic fit): best" in md and "reduced grid" in md
+    warped = [r for r in rows if r["plan"] == "warped"]
+    assert {r["codec"] for r in warped} == {"none", "warped-codes step=0.0625"}
+    for n in (4, 8):  # the codes cost a few hundred bytes, against tens of KB of float32 VNDF and values
+        raw, codes = (next(r for r in warped if r["resolution"] == str(n) and r["codec"] == c)
+                      for c in ("none", "warped-codes step=0.0625"))
+        assert int(codes["bytes"]) < int(raw["bytes"]) / 20
+        assert abs(float(codes["cos_rel_rmse"]) - float(raw["cos_rel_rmse"])) < 0.02
 
 
 @pytest.mark.skipif(not (RGL / "colodur_napoli_4f_rgb.bsdf").is_file(), reason="RGL data not present")
@@ -219,3 +229,13 @@ def test_every_sample_preset_builds_and_evaluates(name):
     brdf = from_spec(sample_spec(name))
     f = brdf.eval([0.0, 0.6, 0.8], [0.0, -0.6, 0.8])
     assert f.shape == (brdf.channels,) and np.all(np.isfinite(f)) and np.all(f > 0)
+
+
+def test_a_warped_plan_on_a_diffuse_sample_is_skipped_and_said_so(tmp_path):
+    said = []
+    result = run_study({"sample": "lambertian", "out": str(tmp_path), "resolutions": [4],
+                        "plans": ["reduced", "warped"],
+                        "integration_s": [0.01], "codecs": [{"codec": "lossless"}], "methods": ["linear"],
+                        "queries": 1000}, progress=said.append)
+    assert {r["plan"] for r in result.rows} == {"reduced"}
+    assert any(line.startswith("warped n=4") and "skipped" in line and "no usable lobe" in line for line in said)
