@@ -115,7 +115,7 @@ class Scene:
     symmetry: Symmetry
 
 
-def _tangents(normals: Array, hint: Array | None = None) -> Array:
+def tangents(normals: Array, hint: Array | None = None) -> Array:
     """Unit tangents ⟂ normals: the hint (or x, or y near the x axis) projected."""
     t = np.broadcast_to(np.array([1.0, 0.0, 0.0]) if hint is None else hint, normals.shape).copy()
     near = np.abs(np.einsum("ij,ij->i", t, normals)) > 0.99
@@ -136,12 +136,12 @@ def _sphere(obj: Mapping[str, Any]) -> tuple[Array, Array, Array]:
     phi = math.pi * (3.0 - math.sqrt(5.0)) * k
     r = np.sqrt(1.0 - z * z)
     normals = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-    return np.asarray(obj["center"], float) + obj["radius"] * normals, normals, _tangents(normals)
+    return np.asarray(obj["center"], float) + obj["radius"] * normals, normals, tangents(normals)
 
 
 def _plane(obj: Mapping[str, Any]) -> tuple[Array, Array, Array]:
     n = _unit(np.asarray(obj["normal"], float))
-    t = _tangents(n[None], np.asarray(obj["tangent"], float))[0]
+    t = tangents(n[None], np.asarray(obj["tangent"], float))[0]
     b = np.cross(n, t)
     (w, h), (nu, nv) = obj["size"], obj["samples"]
     u, v = np.meshgrid((np.arange(nu) + 0.5) / nu - 0.5, (np.arange(nv) + 0.5) / nv - 0.5, indexing="ij")
@@ -154,7 +154,7 @@ def _points(obj: Mapping[str, Any], where: str) -> tuple[Array, Array, Array]:
     if pts.shape != normals.shape or np.any(np.linalg.norm(normals, axis=1) == 0):
         raise SceneError([f"{where}.normals: need one non-zero normal per position ({len(pts)}); got {len(normals)}"])
     normals = _unit(normals)
-    return pts, normals, _tangents(normals)
+    return pts, normals, tangents(normals)
 
 
 def _table_list(value: Any, schema: Mapping[str, Field], where: str, problems: list[str]) -> list[dict]:
@@ -219,4 +219,4 @@ def queries(scene: Scene) -> Array:
     return np.concatenate(out) if out else np.zeros((0, 4))
 
 
-__all__ = ["Scene", "parse_scene", "queries", "SCENE", "SHAPES"]
+__all__ = ["Scene", "parse_scene", "queries", "tangents", "SCENE", "SHAPES"]

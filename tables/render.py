@@ -59,9 +59,9 @@ def to_local(w: NDArray, t: NDArray, b: NDArray, n: NDArray) -> NDArray[np.float
     return local / np.linalg.norm(local, axis=-1, keepdims=True)
 
 
-def render_point_light(brdf: BRDF, size: int = 128, light: ArrayLike = (2.0, 2.0, 3.0),
-                       intensity: ArrayLike = 1.0) -> NDArray[np.float64]:
-    """Radiance image of the sphere under a point light (see module docstring): (size, size, C)."""
+def point_light_pairs(size: int, light: ArrayLike) -> tuple[NDArray[np.bool_], NDArray, NDArray, NDArray]:
+    """What the point-light image asks of a BRDF: the sphere's pixels (size, size), and per
+    hit pixel (K of them) the local wi, wo (K, 3) and the factor cosθi / d² (K,) (1/m²)."""
     inside, n = sphere_hits(size)
     t, b = shading_frames(n)
     d = np.asarray(light, dtype=np.float64) - n  # hit points are the normals (unit sphere)
@@ -69,8 +69,14 @@ def render_point_light(brdf: BRDF, size: int = 128, light: ArrayLike = (2.0, 2.0
     wi_world = d / np.sqrt(dist2)[:, None]
     wo_world = np.broadcast_to([0.0, 0.0, 1.0], n.shape)
     wi, wo = to_local(wi_world, t, b, n), to_local(wo_world, t, b, n)
-    cos_i = np.maximum(wi[:, 2], 0.0)
-    radiance = brdf.eval(wi, wo) * (cos_i / dist2)[:, None] * np.asarray(intensity, dtype=np.float64)
+    return inside, wi, wo, np.maximum(wi[:, 2], 0.0) / dist2
+
+
+def render_point_light(brdf: BRDF, size: int = 128, light: ArrayLike = (2.0, 2.0, 3.0),
+                       intensity: ArrayLike = 1.0) -> NDArray[np.float64]:
+    """Radiance image of the sphere under a point light (see module docstring): (size, size, C)."""
+    inside, wi, wo, scale = point_light_pairs(size, light)
+    radiance = brdf.eval(wi, wo) * scale[:, None] * np.asarray(intensity, dtype=np.float64)
     img = np.zeros((size, size, brdf.channels))
     img[inside] = radiance
     return img

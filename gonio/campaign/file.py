@@ -127,6 +127,8 @@ SCHEMA = {
         "shape": Field(list, default=[], items=int, lo=1, hi=360),
         "pose": Field(str, default="commanded", choices=("commanded", "actual")),
         "exr": Field(str, default="", doc="EXR preview written next to the file ('' = none)"),
+        "scene_exr": Field(str, default="", doc="scene plans with a sample: the scene rendered from the "
+                                                 "table and from the sample, as EXR layers ('' = none)"),
         "flush_every": Field(int, default=1, lo=1, hi=100_000,
                              doc="readings per log append (and at every plan checkpoint); a kill loses fewer"),
     }),
@@ -246,7 +248,7 @@ def _folder_problems(spec: Mapping[str, Any], base_dir: pathlib.Path) -> list[st
     """The output file's folder (and the EXR preview's) must exist: a run creates files, not folders."""
     out = spec.get("output", {})
     problems = []
-    for key in ("file", "exr"):
+    for key in ("file", "exr", "scene_exr"):
         name = out.get(key)
         if not name:
             continue
@@ -297,6 +299,9 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
         if spec.get("plan", {}).get("kind") == "scene" and spec["output"].get("param", "auto") != "auto":
             problems.append(f"{ROOT}.output.param: a scene plan measures the nodes of its own table layout; "
                             f"leave it \"auto\" and set {ROOT}.plan.shape instead")
+        if spec["output"].get("scene_exr") and spec.get("plan", {}).get("kind") != "scene":
+            problems.append(f"{ROOT}.output.scene_exr: renders a scene plan's scene; this plan is "
+                            f"{spec.get('plan', {}).get('kind')!r} (use exr for a table preview)")
     if spec["instrument"].get("ports") and spec.get("calibration", {}).get("reference") == "spectralon" \
             and not spec["calibration"]["reference_fr"]:
         problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")

@@ -127,6 +127,14 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
 
         path = exr if os.path.isabs(exr) else os.path.join(campaign.base_dir, exr)
         summary.preview = f"{path} ({preview_note(export_preview(path, table))})"
+    if spec["plan"]["kind"] == "scene" and campaign.sample is not None:
+        from gonio.campaign.scene_report import scene_lines, write_scene_render
+
+        scene, render = spec["plan"]["scene"], spec["output"]["scene_exr"]
+        summary.notes += scene_lines(table, campaign.sample, scene)
+        if render:
+            path = render if os.path.isabs(render) else os.path.join(campaign.base_dir, render)
+            summary.notes.append(f"scene render    {write_scene_render(path, table, campaign.sample, scene)}")
 
 
 def preview_note(written: Any) -> str:

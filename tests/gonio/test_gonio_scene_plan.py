@@ -117,3 +117,37 @@ def test_a_scene_the_blind_spots_hide_entirely_is_refused_by_check(tmp_path, cap
     with pytest.raises(CampaignFileError, match=r"output.param: a scene plan measures the nodes of its own"):
         check_campaign(dict(doc, plan={"kind": "scene", "scene": SPHERE},
                             output={"file": "h.h5", "param": "halfdiff3", "shape": [8, 8, 8]}), tmp_path / "p.toml")
+
+
+def test_a_scene_campaign_reports_its_scene_and_renders_it_beside_the_truth(tmp_path):
+    from gonio.campaign import run_campaign
+    from gonio.campaign.scene_report import RENDER_SIZE, perspective_pairs, scene_pairs
+    from gonio.samples import sample_from_spec
+    from tables import open as open_tables
+    from tables.exr import read_exr
+
+    doc = {"seed": 3, "sample": GGX_GOLD, "plan": {"kind": "scene", "scene": SPHERE},
+           "output": {"file": "s.h5", "scene_exr": "render.exr"}}
+    summary = run_campaign(check_campaign(doc, tmp_path / "s.toml"), progress=False)
+    line = next(n for n in summary.notes if n.startswith("scene pairs"))
+    with open_tables(tmp_path / "s.h5") as tf:
+        table = tf["measured"]
+    truth = sample_from_spec(GGX_GOLD)
+    wi, wo, seen = scene_pairs(SPHERE)
+    err = cosine_weighted_rel_rmse(truth.eval(wi[seen], wo[seen]), table.eval(wi[seen], wo[seen]), wi[seen, 2])
+    assert f"{100 * err:.3f} % at the {int(seen.sum())} of {len(wi)} pairs" in line and err < 0.01
+    data, _ = read_exr(tmp_path / "render.exr")
+    assert set(data) == {"measured.Y", "truth.Y", "supported.Y"}
+    assert data["truth.Y"].shape == (RENDER_SIZE, RENDER_SIZE)
+    # the truth layer is the sample under the scene's light, seen by its camera
+    inside, pwi, pwo, scale = perspective_pairs(SPHERE, RENDER_SIZE)
+    np.testing.assert_allclose(data["truth.Y"][inside], truth.eval(pwi, pwo)[:, 0] * scale, rtol=1e-6, atol=1e-9)
+    lit = scale > 0
+    assert lit.sum() > 0.5 * inside.sum() and np.all(data["truth.Y"][~inside] == 0)
+    # where only measured nodes answer, the render from the table is within a few % of the truth's
+    sup = data["supported.Y"][inside] == 1
+    assert sup.sum() > 100
+    m, t = data["measured.Y"][inside][sup], data["truth.Y"][inside][sup]
+    assert np.sqrt(np.mean((m - t) ** 2) / np.mean(t ** 2)) < 0.05
+    with pytest.raises(CampaignFileError, match="output.scene_exr: renders a scene plan's scene"):
+        check_campaign(dict(doc, plan={"kind": "half_diff"}), tmp_path / "h.toml")
