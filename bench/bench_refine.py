@@ -27,9 +27,8 @@ import sys
 import time
 from typing import Any
 
-from gonio.campaign.file import COMMON_PLAN, PLAN_KINDS
+from gonio.campaign.file import checked_plan
 from gonio.samples import sample_from_spec
-from gonio.schema import check
 from gonio.study.acquire import acquire
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 
@@ -65,9 +64,7 @@ def refine_plans(name: str, target: float) -> list[tuple[str, dict]]:
 
 def run(truth: Any, label: str, raw: dict, pairs: tuple) -> str:
     """One acquisition: its cost and its error against the sample."""
-    plan, problems = check(raw, {**COMMON_PLAN, **PLAN_KINDS[raw["kind"]]}, "plan")
-    if problems:
-        raise SystemExit(f"{label}: {problems}")
+    plan = checked_plan(raw, f"plan {label!r}")
     wall = time.perf_counter()
     got = acquire(truth, plan, OUTPUT, INTEGRATION_S, seed=1)
     wi, wo = pairs

@@ -35,11 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from gonio.campaign.file import COMMON_PLAN, PLAN_KINDS, check_campaign
+from gonio.campaign.file import check_campaign, checked_plan
 from gonio.campaign.plan import table_error
 from gonio.poses import directions, from_directions
 from gonio.scene import parse_scene, queries
-from gonio.schema import check
 from gonio.study.acquire import acquire
 from sim.instrument import InstrumentConfig, blind_reason
 from tables.metrics import cosine_weighted_rel_rmse
@@ -74,8 +73,7 @@ def _errors(table: Any, truth: Any, wi: np.ndarray, wo: np.ndarray, seen: np.nda
 
 
 def _acquire(truth: Any, raw: dict, label: str, pairs: tuple) -> Point:
-    plan, problems = check(raw, {**COMMON_PLAN, **PLAN_KINDS[raw["kind"]]}, "plan")
-    assert not problems, problems
+    plan = checked_plan(raw)
     output = {"param": "auto", "shape": [], "pose": "commanded", "table": label}
     got = acquire(truth, plan, output, INTEGRATION_S, seed=1)
     wi, wo, seen = pairs

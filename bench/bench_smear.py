@@ -28,8 +28,7 @@ import sys
 import time
 
 from bench_refine import INTEGRATION_S, OUTPUT, truth_of
-from gonio.campaign.file import COMMON_PLAN, PLAN_KINDS
-from gonio.schema import check
+from gonio.campaign.file import checked_plan
 from gonio.study.acquire import acquire
 from sim.instrument import InstrumentConfig
 from sim.instrument.cubature import cone_average
@@ -75,9 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--target", type=float, default=0.015, help="the refine plan's target")
     args = ap.parse_args(argv)
     pairs = sample_pairs(1 << 16, seed=7)
-    plan, problems = check({"kind": "refine", "layout": "iso3", "target": args.target, "safety": 1.0},
-                           {**COMMON_PLAN, **PLAN_KINDS["refine"]}, "plan")
-    assert not problems, problems
+    plan = checked_plan({"kind": "refine", "layout": "iso3", "target": args.target, "safety": 1.0})
     for name in args.samples:
         truth = truth_of(name)
         f = truth.eval(*pairs)

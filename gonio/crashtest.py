@@ -119,6 +119,8 @@ def _child(argv: list[str], workdir: pathlib.Path, log: str | None = None) -> in
         from gonio.cli import main
 
         code = main(argv)
+    except SystemExit as exc:  # argparse's and gonio's own exits keep their status
+        code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:  # noqa: BLE001 - os._exit below would swallow the traceback: print it
         traceback.print_exc()
     finally:

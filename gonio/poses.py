@@ -87,6 +87,17 @@ def from_directions(wi: ArrayLike, wo: ArrayLike) -> Array:
     return np.stack(np.broadcast_arrays(t_i, p_i, t_o, p_o), axis=-1)
 
 
+def pose_keys(poses: ArrayLike, resolution: float = 1e-9) -> NDArray[np.int64]:
+    """Integer keys (N, 4) that two poses share when they are the same pose: the angles in
+    units of ``resolution`` (rad), φ folded into [0, 2π) and 0 on a pole (θ = 0)."""
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 4)
+    key = np.rint(p / resolution).astype(np.int64)
+    turn = int(round(TWO_PI / resolution))
+    for t, f in ((0, 1), (2, 3)):
+        key[:, f] = np.where(key[:, t] == 0, 0, key[:, f] % turn)
+    return key
+
+
 def unique_poses(poses: ArrayLike, resolution: float = 1e-9) -> tuple[Array, NDArray[np.intp]]:
     """The distinct poses of ``poses`` (N, 4), in order of first occurrence, and each row's one.
 
@@ -100,11 +111,7 @@ def unique_poses(poses: ArrayLike, resolution: float = 1e-9) -> tuple[Array, NDA
         ``unique[inverse] == poses`` up to the pole's azimuth.
     """
     p = np.asarray(poses, dtype=np.float64).reshape(-1, 4)
-    key = np.rint(p / resolution).astype(np.int64)
-    turn = int(round(TWO_PI / resolution))
-    for t, f in ((0, 1), (2, 3)):
-        key[:, f] = np.where(key[:, t] == 0, 0, key[:, f] % turn)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    _, first, inverse = np.unique(pose_keys(p, resolution), axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)

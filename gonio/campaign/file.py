@@ -168,6 +168,21 @@ class Campaign:
         return not self.spec["instrument"].get("ports")
 
 
+def checked_plan(plan: Mapping[str, Any], where: str = "plan") -> dict[str, Any]:
+    """A ``[plan]`` table checked and with its defaults filled in, as a campaign file has it
+    (for studies, benches and scripts that build plans in code).
+
+    Raises
+    ------
+    CampaignFileError
+        With every problem, each naming its key (``plan.n_theta_h: ...``).
+    """
+    parsed, problems = _plan_problems(plan, where)
+    if problems:
+        raise CampaignFileError(f"<{where}>", problems)
+    return parsed
+
+
 def _plan_problems(plan: Mapping[str, Any], where: str) -> tuple[dict, list[str]]:
     kind = plan.get("kind")
     if kind not in PLAN_KINDS:
@@ -302,6 +317,11 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
         if spec["output"].get("scene_exr") and spec.get("plan", {}).get("kind") != "scene":
             problems.append(f"{ROOT}.output.scene_exr: renders a scene plan's scene; this plan is "
                             f"{spec.get('plan', {}).get('kind')!r} (use exr for a table preview)")
+        elif spec["output"].get("scene_exr") and isinstance(spec["plan"].get("scene"), dict):
+            from gonio.campaign.scene_report import render_problem
+
+            problem = render_problem(spec["plan"]["scene"])
+            problems += [f"{ROOT}.output.{problem}"] if problem else []
     if spec["instrument"].get("ports") and spec.get("calibration", {}).get("reference") == "spectralon" \
             and not spec["calibration"]["reference_fr"]:
         problems.append(f"{ROOT}.calibration.reference_fr: needed with real ports (the reference's f_r per channel)")

@@ -5,7 +5,8 @@
     kind = "refine"
     layout = "auto"        # "iso3" | "iso3u" | "aniso4"; auto: from the sample's declared
                            # symmetries (resolved when the file is checked; aniso4 without a sample)
-    bilateral = false      # with an isotropic sample and layout auto: fold φd to [0°, 180°] (iso3)
+    bilateral = false      # with an isotropic sample and layout auto: fold φd to [0°, 180°] (iso3;
+                           # an explicit "iso3" folds by mirror symmetry whatever this says)
     base = []              # root cells per axis ([]: 4 per θ axis, 4 per 180° and 8 per 360° of φ)
     max_level = 5          # most halvings of a root cell per axis
     target = 0.02          # estimated cosine-weighted relative RMSE to stop at
@@ -30,6 +31,7 @@ from gonio.plans.refine_plan import RefinedMeasured, refine_plan
 from gonio.schema import Field
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 from tables.refined.layout import LAYOUT_NAMES, RefinedLayout
+from tables.refined.table import size_problem
 
 #: Direction pairs of the table's error against the sample (uniform in solid angle, θ < 80°).
 ERROR_PAIRS = 1 << 15
@@ -66,6 +68,8 @@ def plan_problems(plan: Mapping[str, Any], sample: Any, where: str) -> list[str]
     lay = layout_of(plan, sample)
     if plan["base"] and len(plan["base"]) != lay.ndim:
         problems.append(f"{where}.base: the {lay.name} layout has {lay.ndim} axes {lay.axes}; got {plan['base']}")
+    elif plan["base"] and size_problem(lay.ndim, plan["base"], plan["max_level"]):
+        problems.append(f"{where}.base, {where}.max_level: {size_problem(lay.ndim, plan['base'], plan['max_level'])}")
     return problems
 
 

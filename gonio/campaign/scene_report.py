@@ -9,7 +9,7 @@ the end of a scene campaign that simulates its sample adds to the summary
 * the share of those pairs whose every interpolation corner was measured
   (:func:`tables.support.support`);
 
-and, with ``[output] scene_exr``, an OpenEXR image of the scene's first object (a sphere)
+and, with ``[output] scene_exr``, an OpenEXR image of the scene's first sphere
 seen by the scene's camera under its first light (:func:`perspective_pairs`), rendered
 from the table (layer ``measured``) and from the sample (layer ``truth``), with
 ``supported`` 1 where the table's value comes from measured nodes only and 0 where it was
@@ -24,6 +24,8 @@ from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
+
+from gonio.errors import SceneError
 
 #: Pixels per side of the scene render.
 RENDER_SIZE = 128
@@ -58,6 +60,30 @@ def scene_lines(table: Any, sample: Any, scene_spec: Mapping[str, Any]) -> list[
             "nodes only"]
 
 
+def _sphere_of(scene_spec: Mapping[str, Any]) -> tuple[NDArray[np.float64], float] | None:
+    """Centre and radius of the scene's first sphere (the schema's defaults filled in), or None."""
+    from gonio.scene import SHAPES
+    from gonio.schema import check
+
+    for obj in scene_spec.get("objects") or []:
+        if obj.get("shape") == "sphere":
+            full, _ = check(obj, SHAPES["sphere"], "sphere")
+            return np.asarray(full["center"], dtype=np.float64), float(full["radius"])
+    return None
+
+
+def render_problem(scene_spec: Mapping[str, Any]) -> str:
+    """Why the scene cannot be rendered ("" if it can): it needs a sphere, seen from outside."""
+    sphere = _sphere_of(scene_spec)
+    if sphere is None:
+        return "scene_exr renders the scene's first sphere; the scene has none"
+    centre, radius = sphere
+    camera = np.asarray(scene_spec.get("camera", {}).get("position", [0.0, 0.0, 0.0]), dtype=np.float64)
+    if np.linalg.norm(camera - centre) <= radius * (1.0 + 1e-9):
+        return "scene_exr: the camera is inside (or on) the sphere it would render"
+    return ""
+
+
 def perspective_pairs(scene_spec: Mapping[str, Any], size: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """What the scene's camera sees of its first object (a sphere) under its first light.
 
@@ -69,9 +95,10 @@ def perspective_pairs(scene_spec: Mapping[str, Any], size: int) -> tuple[NDArray
     """
     from gonio.scene import tangents
 
-    obj = (scene_spec.get("objects") or [{}])[0]
-    centre = np.asarray(obj.get("center", [0.0, 0.0, 0.0]), dtype=np.float64)
-    radius = float(obj.get("radius", 1.0))
+    problem = render_problem(scene_spec)
+    if problem:
+        raise SceneError([problem])
+    centre, radius = _sphere_of(scene_spec)
     camera = np.asarray(scene_spec["camera"]["position"], dtype=np.float64)
     light = np.asarray(scene_spec["lights"][0]["position"], dtype=np.float64)
     forward = (centre - camera) / np.linalg.norm(centre - camera)
@@ -119,4 +146,4 @@ def write_scene_render(path: str, table: Any, sample: Any, scene_spec: Mapping[s
             "pixels from measured nodes)")
 
 
-__all__ = ["scene_lines", "scene_pairs", "write_scene_render", "perspective_pairs", "RENDER_SIZE"]
+__all__ = ["scene_lines", "scene_pairs", "write_scene_render", "perspective_pairs", "render_problem", "RENDER_SIZE"]

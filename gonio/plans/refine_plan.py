@@ -25,7 +25,7 @@ import numpy as np
 from gonio.errors import PlanError
 from gonio.messages import Calibrate, Message
 from gonio.plans.core import BlindReason, Order, make_context, measure_batch
-from gonio.poses import Pose, unique_poses
+from gonio.poses import Pose, pose_keys, unique_poses
 from tables.errors import TableError
 from tables.refined.table import MEASURED, PENDING, RefinedTable
 from tables.refined.error import estimate, marked
@@ -59,14 +59,23 @@ def _check(name: str, value: Any, lo: float, hi: float = math.inf) -> None:
         raise PlanError(f"{name} must be a number in [{lo:g}, {hi:g}]; got {value!r}")
 
 
-def _measure(table: RefinedTable, ids: np.ndarray, ctx: Any) -> Generator[Message, Any, int]:
-    """Measure the pending nodes ``ids`` (each distinct pose once); returns the readings taken."""
+def _measure(table: RefinedTable, ids: np.ndarray, ctx: Any,
+             taken: dict[tuple[int, ...], np.ndarray]) -> Generator[Message, Any, int]:
+    """Measure the pending nodes ``ids``, each distinct pose once in a run (``taken`` holds the
+    poses read in earlier rounds, by :func:`gonio.poses.pose_keys`: a pole node of a new
+    φd is the same pose); returns the readings taken."""
     poses, pose_of = unique_poses(table.poses_of(ids))
-    got = yield from measure_batch(poses, ctx)
-    channels = got.values.shape[1] if got.values.ndim == 2 and got.values.shape[1] else max(table.channels, 1)
+    keys = [tuple(k) for k in pose_keys(poses).tolist()]
+    new = np.asarray([k not in taken for k in keys], dtype=bool)
+    got = yield from measure_batch(poses[new], ctx)
+    channels = table.channels or (got.values.shape[1] if got.values.ndim == 2 and got.values.shape[1] else 1)
     per_pose = np.full((len(poses), channels), np.nan)
+    for j in np.flatnonzero(~new):
+        per_pose[j] = taken[keys[j]]
     if len(got.poses):
-        per_pose[got.source] = got.values
+        rows = np.flatnonzero(new)[got.source]
+        per_pose[rows] = got.values
+        taken.update((keys[j], per_pose[j]) for j in rows)
     values = per_pose[pose_of]
     ok = np.all(np.isfinite(values), axis=1)
     if not ok.any() and not np.any(table.status == MEASURED):
@@ -121,7 +130,8 @@ def refine_plan(layout: RefinedLayout | str = "iso3", base: Sequence[int] = (), 
     if calibrate:
         yield Calibrate()
     result = RefinedMeasured(table)
-    taken = yield from _measure(table, np.flatnonzero(table.status == PENDING), ctx)
+    read: dict[tuple[int, ...], np.ndarray] = {}
+    taken = yield from _measure(table, np.flatnonzero(table.status == PENDING), ctx, read)
     while True:
         est = estimate(table)
         leaves, axes = marked(table, est, target, safety)
@@ -135,7 +145,7 @@ def refine_plan(layout: RefinedLayout | str = "iso3", base: Sequence[int] = (), 
             result.stopped = "budget"
             return result
         new = table.refine(leaves, axes)
-        taken += yield from _measure(table, new, ctx)
+        taken += yield from _measure(table, new, ctx, read)
 
 
 __all__ = ["refine_plan", "RefinedMeasured"]

@@ -31,10 +31,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from gonio.campaign.file import COMMON_PLAN
+from gonio.campaign.file import checked_plan
 from gonio.errors import NDFRecoveryError, NoLobeError
-from gonio.campaign.file import PLAN_KINDS as CAMPAIGN_PLANS
-from gonio.schema import check
 from gonio.study.acquire import Acquisition, acquire
 from gonio.study.spec import REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
 
@@ -90,9 +88,7 @@ def campaign_plan(kind: str, n: int, reciprocal: bool = True,
     elif kind == "scene":
         raw = {"kind": "scene", "scene": {**SCENE, "tolerance_deg": 40.0 / n, "reciprocal": reciprocal},
                "shape": [n, n, phi_cells]}
-    plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
-    if problems:  # the dicts above are fixed; a problem here is a bug
-        raise StudyError("; ".join(problems))
+    plan = checked_plan(raw)  # the dicts above are fixed: a CampaignFileError here is a bug
     param = "auto" if raw["kind"] in ("half_diff", "scene") else ("halfdiff3" if reciprocal else "halfdiff3u")
     shape = [] if raw["kind"] == "scene" else [n, n, phi_cells]
     output = {"param": param, "shape": shape, "pose": "commanded", "table": f"{kind}-{n}"}
@@ -110,9 +106,7 @@ def _own_table_plan(kind: str, n: int, reciprocal: bool, isotropic: bool) -> tup
                "theta_max_deg": 80.0}
     else:
         raw = {"kind": "grid", "n_theta": n, "n_phi": 4 * n, "isotropic": isotropic, "reciprocal": reciprocal}
-    plan, problems = check(raw, {**COMMON_PLAN, **CAMPAIGN_PLANS[raw["kind"]]}, "plan")
-    if problems:  # the dicts above are fixed; a problem here is a bug
-        raise StudyError("; ".join(problems))
+    plan = checked_plan(raw)  # the dicts above are fixed: a CampaignFileError here is a bug
     return plan, {"param": "auto", "shape": [], "pose": "commanded", "table": f"{kind}-{n}"}
 
 

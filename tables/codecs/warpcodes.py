@@ -47,7 +47,7 @@ from tables import _warped_kernels as wk
 from tables.codecs.base import EncodedTable, read_array, write_array
 from tables.codecs.errors import CodecError, CodecFormatError
 from tables.codecs.residual import delta_codes, undelta_codes
-from tables.errors import GridError
+from tables.errors import GridError, TableError
 from tables.warped import WarpedTable, WarpGrid
 
 #: Largest |code|: int16 without -32768.
@@ -84,6 +84,14 @@ def _channel_planes(q: NDArray, inverse: bool = False) -> NDArray:
     others = [c for c in range(q.shape[2]) if c != k]
     out[:, :, others] = out[:, :, others] + sign * out[:, :, k:k + 1]
     return out
+
+
+def _int_attr(group: h5py.Group, key: str) -> int:
+    """An integer attribute of a stored codes group (CodecFormatError when missing or not one)."""
+    try:
+        return int(group.attrs[key])
+    except (KeyError, TypeError, ValueError):
+        raise CodecFormatError(group.name, f"@{key} must be an integer; got {group.attrs.get(key)!r}") from None
 
 
 class WarpedCodes(EncodedTable):
@@ -169,11 +177,15 @@ class WarpedCodes(EncodedTable):
             raise CodecFormatError(group.name, f"codec is {group.attrs.get('codec')!r}, expected {cls.codec!r}")
         arrays: dict[str, Any] = {k: read_array(group, k) for k in ("theta_i", "phi_i", "ndf", "sigma")}
         for k in ("ndf", "sigma"):
-            rows = int(group.attrs.get(f"{k}_rows", -1))
-            if arrays[k].ndim != 2 or rows < 1 or rows % arrays[k].shape[0]:
+            rows = _int_attr(group, f"{k}_rows")
+            if arrays[k].ndim != 2 or min(arrays[k].shape) < 1 or rows < 1 or rows % arrays[k].shape[0]:
                 raise CodecFormatError(group.name, f"{k} {arrays[k].shape} does not expand to {rows} rows")
             arrays[f"{k}_rows"] = rows
-        vshape = tuple(int(n) for n in np.atleast_1d(group.attrs.get("vndf_shape", ())))
+        try:
+            vshape = tuple(int(n) for n in np.atleast_1d(group.attrs.get("vndf_shape", ())))
+            params = json.loads(group.attrs["codec_params"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CodecFormatError(group.name, f"vndf_shape or codec_params unreadable: {exc}") from None
         if len(vshape) != 2 or not all(2 <= n <= 1024 for n in vshape):
             raise CodecFormatError(group.name, f"vndf_shape must be 2 sizes in [2, 1024]; got {vshape}")
         arrays["vndf_shape"] = vshape
@@ -184,9 +196,8 @@ class WarpedCodes(EncodedTable):
         planes = undelta_codes(deltas)
         codes = _channel_planes(np.moveaxis(planes, -1, 2), inverse=True)
         try:
-            return cls(arrays, codes, float(scalars[0]), scalars[1:], bool(group.attrs.get("jacobian", True)),
-                       json.loads(group.attrs["codec_params"]))
-        except CodecError as exc:
+            return cls(arrays, codes, float(scalars[0]), scalars[1:], bool(group.attrs.get("jacobian", True)), params)
+        except (CodecError, TableError) as exc:  # TableError: the grid (GridError) or the table refused it
             raise CodecFormatError(group.name, str(exc)) from None
 
     # ------------------------------------------------------------------ queries

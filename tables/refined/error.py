@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tables.errors import TableError
-from tables.refined.table import RefinedTable, _bits
+from tables.refined.table import RefinedTable, corner_bits
 
 Array = NDArray[np.float64]
 #: Mean square over a cell of linear interpolation's error bubble, relative to its peak²
@@ -87,9 +87,9 @@ def surplus(table: RefinedTable, cells: NDArray[np.int64]) -> Array:
     if not len(c):
         return out
     d, parent = table.layout.ndim, table.parent[c]
-    corner = table.origin[c][:, None, :] + table.sizes(table.level[c])[:, None, :] * _bits(d)[None]
+    corner = table.corner_lattice(table.origin[c], table.level[c])
     x = (corner - table.origin[parent][:, None, :]) / table.sizes(table.level[parent])[:, None, :]  # (K, 2^d, d)
-    weights = np.prod(np.where(_bits(d)[None, None] == 1, x[:, :, None, :], 1.0 - x[:, :, None, :]), axis=-1)
+    weights = np.prod(np.where(corner_bits(d)[None, None] == 1, x[:, :, None, :], 1.0 - x[:, :, None, :]), axis=-1)
     predicted = np.einsum("lkj,ljc->lkc", weights, table.values[table.corners[parent]])
     sq = np.sum((table.values[table.corners[c]] - predicted) ** 2, axis=-1)
     new = np.maximum(np.sum(np.any((x > 0.0) & (x < 1.0), axis=-1), axis=1), 1)
@@ -121,13 +121,13 @@ def curvature(table: RefinedTable, leaves: NDArray[np.int64]) -> Array:
     counts.
     """
     d = table.layout.ndim
-    span = (table.layout.hi - table.layout.lo) / (np.asarray(table.base, dtype=np.float64) * (1 << table.max_level))
+    span = table.span
     size = table.sizes(table.level[leaves]).astype(np.float64)  # (L, d)
-    corner = table.origin[leaves][:, None, :] + size[:, None, :] * _bits(d)[None]  # (L, 2^d, d)
+    corner = table.corner_lattice(table.origin[leaves], table.level[leaves])  # (L, 2^d, d)
     f = table.values[table.corners[leaves]]  # (L, 2^d, C)
     out = np.zeros((len(leaves), d))
     for k in range(d):
-        lower = _bits(d)[:, k] == 0
+        lower = corner_bits(d)[:, k] == 0
         step = np.zeros(d)
         step[k] = 1.0
         x0, f0, f1 = corner[:, lower], f[:, lower], f[:, ~lower]
@@ -172,7 +172,7 @@ def estimate(table: RefinedTable) -> RefinedEstimate:
     if table.channels == 0:
         raise TableError("refined table: no readings yet to estimate an error from")
     leaves = table.leaves()
-    span = (table.layout.hi - table.layout.lo) / (np.asarray(table.base, dtype=np.float64) * (1 << table.max_level))
+    span = table.span
     size = table.sizes(table.level[leaves]).astype(np.float64)
     centre = table.layout.lo + (table.origin[leaves] + 0.5 * size) * span
     weight = table.layout.density(centre) * np.prod(span * size, axis=1)

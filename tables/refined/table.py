@@ -26,13 +26,15 @@ cell, ``base[k] · 2^max_level`` per axis, wrapped on periodic axes.
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tables.refined._kernels import refined_eval
+from sim.brdf.base import BRDF
 from tables.errors import TableError
+from tables.refined._kernels import refined_eval
 from tables.refined.layout import RefinedLayout
 
 Array = NDArray[np.float64]
@@ -40,15 +42,32 @@ Index = NDArray[np.int64]
 PENDING, MEASURED, FILLED = 0, 1, 2
 #: Deepest refinement a table may have (2^12 finest cells per base cell and axis).
 MAX_LEVEL = 12
+#: Most root cells a table may have (the base grid: 64^3 or 16^4).
+MAX_ROOTS = 1 << 18
 
 
-def _bits(d: int, values: Sequence[int] = (0, 1)) -> Index:
-    """All offsets in ``values``^d, axis 0 slowest (the kernel's bit order), (len^d, d)."""
-    return np.asarray(list(itertools.product(values, repeat=d)), dtype=np.int64).reshape(-1, d)
+def corner_bits(d: int) -> Index:
+    """The 2^d corner offsets in {0, 1}^d, axis 0 slowest (the kernel's bit order), (2^d, d)."""
+    return np.asarray(list(itertools.product((0, 1), repeat=d)), dtype=np.int64).reshape(-1, d)
 
 
-class RefinedTable:
-    """A locally refined table (module docstring).
+def size_problem(d: int, base: Sequence[int], max_level: int) -> str:
+    """What makes a lattice of ``base`` roots halved ``max_level`` times too big ("" if nothing):
+    more than :data:`MAX_ROOTS` roots, or node keys (one int64 per node) that would overflow."""
+    if len(base) != d or any(not isinstance(b, (int, np.integer)) or b < 1 for b in base):
+        return f"base must be {d} integers >= 1; got {tuple(base)!r}"
+    if not isinstance(max_level, (int, np.integer)) or not 0 <= max_level <= MAX_LEVEL:
+        return f"max_level must be an integer in [0, {MAX_LEVEL}]; got {max_level!r}"
+    if math.prod(int(b) for b in base) > MAX_ROOTS:
+        return f"base {tuple(base)} has {math.prod(int(b) for b in base):,} root cells; at most {MAX_ROOTS:,}"
+    if math.prod((int(b) << int(max_level)) + 1 for b in base) >= 1 << 62:
+        return f"base {tuple(base)} halved {max_level} times gives more lattice nodes than int64 keys hold"
+    return ""
+
+
+class RefinedTable(BRDF):
+    """A locally refined table (module docstring); a BRDF (``eval(wi, wo)``, zero below the
+    horizon), declaring isotropy when its layout is isotropic and never reciprocity.
 
     Parameters
     ----------
@@ -94,10 +113,9 @@ class RefinedTable:
     def empty(cls, layout: RefinedLayout, base: Sequence[int], max_level: int, **kw: Any) -> "RefinedTable":
         """The base grid alone: its nodes :data:`PENDING`, no channels yet."""
         d = layout.ndim
-        if len(base) != d or any(not isinstance(b, (int, np.integer)) or b < 1 for b in base):
-            raise TableError(f"base must be {d} integers >= 1 (one per axis {layout.axes}); got {base!r}")
-        if not isinstance(max_level, (int, np.integer)) or not 0 <= max_level <= MAX_LEVEL:
-            raise TableError(f"max_level must be an integer in [0, {MAX_LEVEL}]; got {max_level!r}")
+        problem = size_problem(d, base, max_level)
+        if problem:
+            raise TableError(f"{problem} (axes {layout.axes})")
         size = 1 << int(max_level)
         origin = np.asarray(list(itertools.product(*[range(b) for b in base])), dtype=np.int64).reshape(-1, d) * size
         table = cls(layout, base, max_level, np.zeros((0, d)), np.zeros((0, 0)), np.zeros(0), np.zeros((0, d)),
@@ -135,8 +153,7 @@ class RefinedTable:
     def _add_cells(self, origin: Index, level: Index, parent: Index | int) -> Index:
         """Append cells (low corners ``origin`` (K, d), halvings ``level`` (K, d)); returns their ids."""
         d = self.layout.ndim
-        corner_lattice = origin[:, None, :] + self.sizes(level)[:, None, :] * _bits(d)[None]
-        corners = self._node_ids(corner_lattice.reshape(-1, d)).reshape(len(origin), 1 << d)
+        corners = self._node_ids(self.corner_lattice(origin, level).reshape(-1, d)).reshape(len(origin), 1 << d)
         first = len(self.origin)
         self.origin = np.concatenate([self.origin, origin])
         self.level = np.concatenate([self.level, level])
@@ -145,6 +162,18 @@ class RefinedTable:
         self.parent = np.concatenate([self.parent, np.broadcast_to(np.asarray(parent, dtype=np.int64), len(origin))])
         self.corners = np.concatenate([self.corners, corners])
         return np.arange(first, first + len(origin))
+
+    def corner_lattice(self, origin: ArrayLike, level: ArrayLike) -> Index:
+        """Lattice coordinates of the 2^d corners of cells (``origin``, ``level``) (K, d): (K, 2^d, d)
+        (not wrapped on periodic axes)."""
+        origin = np.asarray(origin, dtype=np.int64)
+        return origin[:, None, :] + self.sizes(level)[:, None, :] * corner_bits(self.layout.ndim)[None]
+
+    @property
+    def span(self) -> Array:
+        """Width (rad) of one finest-lattice step along each axis, (d,)."""
+        ext = np.asarray(self.base, dtype=np.float64) * (1 << self.max_level)
+        return (self.layout.hi - self.layout.lo) / ext
 
     def sizes(self, level: ArrayLike) -> Index:
         """Cell widths in lattice units of cells with halvings ``level`` (..., d)."""
@@ -178,7 +207,7 @@ class RefinedTable:
             pick = np.flatnonzero(masks == mask)
             axis = along[pick[0]].astype(bool)
             offsets = np.zeros((1 << int(axis.sum()), d), dtype=np.int64)
-            offsets[:, axis] = _bits(int(axis.sum()))
+            offsets[:, axis] = corner_bits(int(axis.sum()))
             level = self.level[cells[pick]] + along[pick]
             half = self.sizes(level)
             origins.append((self.origin[cells[pick]][:, None, :] + half[:, None, :] * offsets[None]).reshape(-1, d))
@@ -253,9 +282,7 @@ class RefinedTable:
 
     def coords_of(self, ids: ArrayLike) -> Array:
         """Physical coordinates (rad) of nodes ``ids``, (K, d)."""
-        ext = np.asarray(self.base, dtype=np.float64) * (1 << self.max_level)
-        lo, hi = self.layout.lo, self.layout.hi
-        return lo + (hi - lo) * self.lattice[np.asarray(ids, dtype=np.int64)] / ext
+        return self.layout.lo + self.span * self.lattice[np.asarray(ids, dtype=np.int64)]
 
     def poses_of(self, ids: ArrayLike) -> Array:
         """Instrument poses (θi, φi, θo, φo) of nodes ``ids``, (K, 4)."""
@@ -279,10 +306,19 @@ class RefinedTable:
         out[bad] = np.nan
         return out.reshape(*lead, self.channels)
 
-    def eval(self, wi: ArrayLike, wo: ArrayLike) -> Array:
-        """f_r (1/sr) at direction pairs ``(..., 3) x 2 -> (..., C)`` (the BRDF interface)."""
-        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=np.float64), np.asarray(wo, dtype=np.float64))
-        return self.eval_coords(self.layout.coords(wi, wo))
+    @property
+    def is_isotropic(self) -> bool:
+        """Declared isotropy: the layouts in (θi, θo, φd) assume it; aniso4 does not."""
+        return self.layout.name != "aniso4"
+
+    is_reciprocal = False  #: a measured tree declares no reciprocity
+
+    def _eval_rows(self, wi: Array, wo: Array, out: Array) -> None:
+        """The BRDF kernel: f_r at direction rows (M, 3) x 2 into ``out`` (M, C); 0 below the horizon."""
+        up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
+        out[:] = 0.0
+        if np.any(up):
+            out[up] = self.eval_coords(self.layout.coords(wi[up], wo[up]))
 
     @property
     def nbytes(self) -> int:
@@ -298,9 +334,9 @@ class RefinedTable:
 
     def _check(self) -> None:
         d, n, m = self.layout.ndim, len(self.lattice), len(self.origin)
-        if len(self.base) != d or min(self.base, default=0) < 1 or not 0 <= self.max_level <= MAX_LEVEL:
-            raise TableError(f"refined table: base must be {d} integers >= 1 and max_level in [0, {MAX_LEVEL}]; "
-                             f"got {self.base!r}, {self.max_level!r}")
+        problem = size_problem(d, self.base, self.max_level)
+        if problem:
+            raise TableError(f"refined table: {problem}")
         shapes = {"lattice": (self.lattice.shape, (n, d)), "status": (self.status.shape, (n,)),
                   "origin": (self.origin.shape, (m, d)), "level": (self.level.shape, (m, d)),
                   "child": (self.child.shape, (m,)), "split": (self.split.shape, (m,)),
@@ -337,11 +373,11 @@ def tree_problem(t: RefinedTable) -> str:
     d, m = t.layout.ndim, len(t.origin)
     if m == 0 and len(t.lattice) == 0:
         return ""  # a table being built (RefinedTable.empty adds its roots next); eval refuses it
-    roots = int(np.prod(t.base))
+    roots = math.prod(t.base)  # bounded by size_problem, which _check runs first
     ext = np.asarray(t.base, dtype=np.int64) << t.max_level
-    grid = np.asarray(list(itertools.product(*[range(b) for b in t.base])), dtype=np.int64).reshape(-1, d)
     if m < roots:
         return f"{m} cells cannot hold the {roots} roots of base {t.base}"
+    grid = np.asarray(list(itertools.product(*[range(b) for b in t.base])), dtype=np.int64).reshape(-1, d)
     if np.any(t.parent[:roots] != -1):
         return f"a cell's parent is not the cell it was split from (the roots 0 … {roots - 1} have none)"
     if np.any(t.level[:roots]) or not np.array_equal(t.origin[:roots], grid << t.max_level):
@@ -364,7 +400,7 @@ def tree_problem(t: RefinedTable) -> str:
     upper = axis_bits[p] * ((r[:, None] >> np.maximum(rank, 0)) & 1)
     if np.any(t.origin[j] != t.origin[p] + upper * t.sizes(t.level[j])):
         return "a child must lie in its parent's half along each split axis"
-    where = t.origin[:, None, :] + t.sizes(t.level)[:, None, :] * _bits(d)[None]
+    where = t.corner_lattice(t.origin, t.level)
     where = np.where(t.layout.periodic, np.mod(where, ext), where)
     if len(t.lattice) and (np.any(t.lattice < 0) or np.any(t.lattice > ext - t.layout.periodic)):
         return "a node lies outside the lattice"
@@ -373,4 +409,5 @@ def tree_problem(t: RefinedTable) -> str:
     return ""
 
 
-__all__ = ["RefinedTable", "tree_problem", "PENDING", "MEASURED", "FILLED", "MAX_LEVEL"]
+__all__ = ["RefinedTable", "tree_problem", "size_problem", "corner_bits", "MAX_ROOTS", "PENDING", "MEASURED",
+           "FILLED", "MAX_LEVEL"]

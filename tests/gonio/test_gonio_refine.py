@@ -16,7 +16,7 @@ from gonio.errors import CampaignFileError, PlanError
 from gonio.messages import Calibrate, Measure
 from gonio.plans import never_blind, run_offline
 from gonio.plans.refine_plan import refine_plan
-from gonio.poses import directions
+from gonio.poses import directions, pose_keys
 from gonio.study.acquire import acquire
 from gonio_campaign_helpers import GGX_GOLD, make_campaign, watchdog  # noqa: F401
 from sim.brdf import from_spec
@@ -55,7 +55,9 @@ def test_refine_plan_meets_its_target_against_the_sample_and_measures_each_pose_
     assert result.estimates[-1] <= 0.05 and len(result.estimates) >= 3
     assert result.readings == sorted(result.readings)
     poses = [m.pose for m in msgs if isinstance(m, Measure)]
-    assert max(Counter(pose_key(np.asarray(p)) for p in poses).values()) == 1
+    keys = pose_keys(np.asarray(poses))  # physically the same pose: φ ignored on a pole, folded mod 2π
+    assert len(np.unique(keys, axis=0)) == len(poses)
+    assert np.any(keys[:, 2] == 0)  # the tree has pole nodes (θo = 0), each measured once for every φd
     table = result.table
     assert np.all(table.status == MEASURED) and len(poses) == result.readings[-1]
     # every node holds the sample's value at its own pose
@@ -103,6 +105,33 @@ def test_refine_plan_refuses_bad_arguments(kw, message):
         next(refine_plan(**{"layout": "iso3", **kw}))
 
 
+def test_refused_readings_after_the_base_grid_are_filled_not_fatal():
+    """The runner sends None for a pose the instrument refuses; a whole refused round once
+    set the table's channel count to 1 and ended the campaign."""
+    truth = from_spec({**GGX_GOLD, "fresnel": {"conductor": {"material": "Au"}}})  # 3 channels
+    assert truth.channels == 3
+    layout = RefinedLayout("iso3", 85 * DEG)
+    plan = refine_plan(layout, (2, 2, 2), target=0.05, max_level=3, blind_reason=never_blind, calibrate=False)
+    grid = RefinedTable.empty(layout, (2, 2, 2), 3)
+    base = {tuple(k) for k in pose_keys(grid.poses_of(np.arange(len(grid.lattice)))).tolist()}
+    reply = None
+    try:
+        while True:  # the base grid's poses answered, every later one refused
+            msg = plan.send(reply)
+            reply = None
+            if isinstance(msg, Measure):
+                known = tuple(pose_keys(np.asarray(msg.pose))[0].tolist()) in base
+                reply = truth.eval(*directions(np.asarray(msg.pose))) if known else None
+    except StopIteration as stop:
+        result = stop.value
+    t = result.table
+    assert t.channels == 3 and np.all(t.status[:27] == MEASURED) and np.any(t.status == FILLED)
+    # a later node is measured only where it is a pose of the base grid (a pole node of another φd)
+    later = pose_keys(t.poses_of(np.arange(27, len(t.lattice)))).tolist()
+    assert np.array_equal(t.status[27:] == MEASURED, [tuple(k) in base for k in later])
+    assert np.all(np.isfinite(t.values))
+
+
 def test_refine_plan_with_every_base_pose_blind_says_so():
     with pytest.raises(PlanError, match="no reachable pose"):
         run_offline(refine_plan("iso3", blind_reason=lambda p: np.full(len(p), "arm_collision"),
@@ -117,6 +146,10 @@ def test_check_resolves_the_layout_from_the_sample_and_refuses_a_wrong_one(tmp_p
              ({"kind": "refine", "layout": "aniso4", "bilateral": True}, GGX_GOLD, "only the iso3 layout"),
              ({"kind": "refine", "base": [2, 2]}, GGX_GOLD, "has 3 axes"),
              ({"kind": "refine", "layout": "iso5"}, GGX_GOLD, "layout"),
+             ({"kind": "refine", "layout": "aniso4", "base": [16, 16, 16, 16], "max_level": 12}, ANISO,
+              "more lattice nodes than int64 keys hold"),
+             ({"kind": "refine", "layout": "aniso4", "base": [64, 64, 64, 64], "max_level": 0}, ANISO,
+              "16,777,216 root cells; at most"),
              ({"kind": "refine", "target": -1.0}, GGX_GOLD, "target")]
     for plan, sample, message in cases:
         with pytest.raises(CampaignFileError, match=message):

@@ -11,13 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gonio.campaign.file import COMMON_PLAN, PLAN_KINDS, check_campaign
+from gonio.campaign.file import check_campaign, checked_plan
 from gonio.cli import main
 from gonio.errors import CampaignFileError
 from gonio.plans import cover, never_blind, resolution, run_offline, scene_layout, scene_plan
 from gonio.poses import directions
 from gonio.scene import parse_scene, queries
-from gonio.schema import check
 from gonio_campaign_helpers import GGX_GOLD, to_toml
 from sim.instrument import blind_reason
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
@@ -77,8 +76,7 @@ def test_the_scene_table_answers_its_pairs_from_measured_nodes_within_one_percen
     from gonio.study.acquire import acquire
 
     truth = sample_from_spec(GGX_GOLD)
-    plan, problems = check({"kind": "scene", "scene": SPHERE}, {**COMMON_PLAN, **PLAN_KINDS["scene"]}, "plan")
-    assert not problems
+    plan = checked_plan({"kind": "scene", "scene": SPHERE})
     got = acquire(truth, plan, {"param": "auto", "shape": [], "pose": "commanded", "table": "t"}, 0.05, seed=1)
     cov = cover(parse_scene(SPHERE))
     table = got.table
@@ -151,3 +149,9 @@ def test_a_scene_campaign_reports_its_scene_and_renders_it_beside_the_truth(tmp_
     assert np.sqrt(np.mean((m - t) ** 2) / np.mean(t ** 2)) < 0.05
     with pytest.raises(CampaignFileError, match="output.scene_exr: renders a scene plan's scene"):
         check_campaign(dict(doc, plan={"kind": "half_diff"}), tmp_path / "h.toml")
+    plane = dict(SPHERE, objects=[{"shape": "plane", "size": [2.0, 2.0], "samples": [8, 8]}])
+    with pytest.raises(CampaignFileError, match="output.scene_exr renders the scene's first sphere; the scene has none"):
+        check_campaign(dict(doc, plan={"kind": "scene", "scene": plane}), tmp_path / "p.toml")
+    inside = dict(SPHERE, camera={"position": [0.0, 0.0, 0.5]})
+    with pytest.raises(CampaignFileError, match="camera is inside"):
+        check_campaign(dict(doc, plan={"kind": "scene", "scene": inside}), tmp_path / "i.toml")

@@ -113,3 +113,23 @@ def test_bad_input_is_refused(gold_table):
         f["t"].create_dataset("codes", data=np.zeros((2, 2), np.int8))
         with pytest.raises(CodecFormatError, match="int16"):
             load(f["t"])
+
+
+def _replace(g, key, data):
+    del g[key]
+    g.create_dataset(key, data=data)
+
+
+@pytest.mark.parametrize("label, mutate, match", [
+    ("empty ndf", lambda g: _replace(g, "ndf", np.zeros((0, 4), np.float16)), "does not expand"),
+    ("ndf_rows not an integer", lambda g: g.attrs.__setitem__("ndf_rows", "x"), "@ndf_rows must be an integer"),
+    ("codec_params missing", lambda g: g.attrs.__delitem__("codec_params"), "codec_params unreadable"),
+    ("theta_i of the wrong length", lambda g: _replace(g, "theta_i", np.array([0.0], np.float32)), "shape"),
+])
+def test_a_damaged_group_raises_codec_format_error_naming_it(gold_table, label, mutate, match):
+    enc = encode_warped(gold_table)
+    with h5py.File(io.BytesIO(), "w") as f:
+        enc.to_hdf5(f.create_group("t"))
+        mutate(f["t"])
+        with pytest.raises(CodecFormatError, match=match):
+            load(f["t"])

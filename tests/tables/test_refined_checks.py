@@ -264,3 +264,13 @@ def test_blind_split_nodes_keep_the_parent_interpolant(name):
     assert np.all(table.values[new[1::2]] == 1e6)
     assert np.all(table.status[blind] == FILLED) and np.all(table.status[new[1::2]] == MEASURED)
     assert table.counts()["filled"] == len(blind)
+
+
+@pytest.mark.parametrize("name, base, level, match", [
+    ("iso3", (400, 400, 40), 2, "6,400,000 root cells; at most"),
+    ("aniso4", (16, 16, 16, 16), 12, "more lattice nodes than int64 keys hold"),  # keys would collide
+    ("iso3", (2, 2, 2), MAX_LEVEL + 1, "max_level"),
+])
+def test_sizes_past_the_bounds_are_refused_before_anything_is_built(name, base, level, match):
+    with pytest.raises(TableError, match=match):
+        RefinedTable.empty(RefinedLayout(name), base, level)

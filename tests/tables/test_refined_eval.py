@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sim.errors import DirectionError
 from tables.metrics import sample_pairs
 from tables.refined import PENDING, RefinedTable
 from tables.refined.layout import LAYOUT_NAMES, TWO_PI, RefinedLayout
@@ -111,11 +112,12 @@ def test_n_dimensional_input_and_nan_rows(tables_by_layout):
     assert table.eval(wi, wo[0, 0]).shape == (2, 3, 2)  # broadcast
     bad = wi.copy()
     bad[0, 1, 2] = np.nan
-    got = table.eval(bad, wo)
-    assert np.isnan(got[0, 1]).all()
-    keep = np.ones((2, 3), bool)
-    keep[0, 1] = False
-    assert np.array_equal(got[keep], out[keep])
+    with pytest.raises(DirectionError):  # the BRDF contract: a bad direction is an error, never a NaN
+        table.eval(bad, wo)
+    with pytest.raises(DirectionError, match="broadcast"):
+        table.eval(wi, wo[:, :2])
+    with pytest.raises(DirectionError):
+        table.eval(wi[..., :2], wo[..., :2])
     x = table.layout.coords(wi, wo)
     x_in = x.copy()
     x[1, 2, 1] = np.nan
@@ -160,14 +162,17 @@ def test_out_of_box_queries_are_clamped_and_periodic_axes_wrap(tables_by_layout,
             y[:, k], z[:, k] = TWO_PI - 1e-12, 0.0
             np.testing.assert_allclose(uniform.eval_coords(y), uniform.eval_coords(z), rtol=1e-9, atol=1e-10)
             assert not np.allclose(uniform.eval_coords(y), uniform.eval_coords(x))
-    # a direction below the horizon (θ > π/2) is clamped to θmax, like any θ past it
+    # a direction below the horizon gives 0 through eval (the BRDF contract); its coordinates
+    # (θ > π/2) are clamped to θmax by eval_coords, like any θ past it
     wi, wo = sample_pairs(50, seed=6)
     below = wo * [1.0, 1.0, -1.0]
+    assert np.all(table.eval(wi, below) == 0.0) and np.all(table.eval(below, wo) == 0.0)
     xb = lay.coords(wi, below)
     assert np.all(xb[:, 2 if name == "aniso4" else 1] > 0.5 * math.pi)
     xc = xb.copy()
     xc[:, 2 if name == "aniso4" else 1] = lay.theta_max
-    np.testing.assert_allclose(table.eval(wi, below), table.eval_coords(xc), rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(table.eval_coords(xb), table.eval_coords(xc), rtol=1e-12, atol=1e-13)
+    assert table.is_isotropic == (name != "aniso4") and not table.is_reciprocal
 
 
 def test_isotropic_layouts_are_invariant_under_rotation_and_iso3_under_mirroring(tables_by_layout):

@@ -132,6 +132,8 @@ CORRUPTIONS = [
     ("base short", _attr("base", np.array([2, 2])), "/refined/t", "base must be 3 integers"),
     ("base float", _attr("base", np.array([2.0, 2.0, 3.0])), "/refined/t@base", "1-D integer array"),
     ("base too many roots", _attr("base", np.array([9, 9, 9])), "/refined/t", "cannot hold the 729 roots"),
+    # a few bytes of attribute must not make the reader allocate gigabytes (6.4 M roots)
+    ("base past the root bound", _attr("base", np.array([400, 400, 40])), "/refined/t", "root cells; at most"),
     ("max_level missing", _attr("max_level", None), "/refined/t@max_level", "must be an integer"),
     ("max_level too deep", _attr("max_level", 40), "/refined/t", "max_level"),
     ("provenance not JSON", _attr("provenance_json", "{"), "/refined/t@provenance_json", "not JSON"),
