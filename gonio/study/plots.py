@@ -108,7 +108,7 @@ def summary_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
             top = min(pts, key=lambda r: (r[ERROR], r["instrument_h"]))
             line += (f"; {name} not reached (at best {100 * top[ERROR]:.2f} % in {top['instrument_h']:.3f} h, "
                      f"n={int(top['resolution'])})")
-            if best is not None and best["instrument_h"] > 0:
+            if best is not None and top["instrument_h"] > best["instrument_h"] > 0:
                 line += f", > {top['instrument_h'] / best['instrument_h']:.1f}x the best"
         lines.append(line)
     return lines
