@@ -23,7 +23,7 @@ bisected at the specular peak (``n_initial`` = 2n + 1), ``scene`` the poses a sm
 sphere scene needs (tolerance 40°/n), ``refine`` the adaptively refined tree of
 :mod:`gonio.plans.refine_plan` aiming at an estimated error of :data:`REFINE_ERROR_N` / n
 (8 % at n = 4, 2 % at n = 16; the ``iso3`` tree, folded like ``reduced``, for an isotropic
-sample), ``warped`` the RGL acquisition (:mod:`gonio.plans.warped_plan`: a 32-node retro
+sample; at most :data:`REFINE_BUDGET` readings), ``warped`` the RGL acquisition (:mod:`gonio.plans.warped_plan`: a 32-node retro
 NDF pass, then an n x n unit square per incidence at max(3, n/2) incidences over [0, 80°];
 skipped for a sample without a lobe), and ``grid4`` the uniform 4-D grid of n θ x 4n φ
 cells per direction, reduced by the sample's declared symmetries only (the reference a
@@ -49,6 +49,8 @@ PLAN_KINDS = ("full", "reduced", "adaptive", "scene", "refine", "warped", "grid4
 DEFAULT_PLANS = ("full", "reduced", "adaptive", "scene", "refine", "warped")
 #: A ``refine`` point at resolution n aims at an estimated relative RMSE of REFINE_ERROR_N / n.
 REFINE_ERROR_N = 0.32
+#: ... and starts no round past this many readings (about 10 instrument-hours).
+REFINE_BUDGET = 50_000
 METHODS = ("nearest", "linear", "cubic")
 #: Analytic samples known by name.
 SAMPLE_PRESETS: dict[str, dict[str, Any]] = {
@@ -198,5 +200,5 @@ def check_study(spec: Mapping[str, Any]) -> dict[str, Any]:
 
 
 __all__ = ["StudyError", "check_study", "sample_spec", "sample_label", "PRESETS", "SAMPLE_PRESETS", "PLAN_KINDS",
-           "DEFAULT_PLANS", "REFINE_ERROR_N",
+           "DEFAULT_PLANS", "REFINE_ERROR_N", "REFINE_BUDGET",
            "METHODS", "RGL_DIR"]

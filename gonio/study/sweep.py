@@ -34,7 +34,7 @@ import numpy as np
 from gonio.campaign.file import checked_plan
 from gonio.errors import NDFRecoveryError, NoLobeError
 from gonio.study.acquire import Acquisition, acquire
-from gonio.study.spec import REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
+from gonio.study.spec import REFINE_BUDGET, REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
 
 #: Incidences (deg) of the adaptive in-plane lines.
 ADAPTIVE_THETA_I_DEG = [10.0, 30.0, 50.0, 70.0]
@@ -100,7 +100,7 @@ def _own_table_plan(kind: str, n: int, reciprocal: bool, isotropic: bool) -> tup
     WarpedTable, the grid's spherical4)."""
     if kind == "refine":
         raw = {"kind": "refine", "layout": "iso3" if isotropic else "aniso4", "target": REFINE_ERROR_N / n,
-               "safety": 1.0}
+               "safety": 1.0, "budget_readings": REFINE_BUDGET}
     elif kind == "warped":
         raw = {"kind": "warped", "resolution": max(n, 4), "n_theta_i": max(3, n // 2), "n_theta_h": 32,
                "theta_max_deg": 80.0}

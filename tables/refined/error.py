@@ -199,7 +199,9 @@ def marked(table: RefinedTable, est: RefinedEstimate, target: float, safety: flo
     assumed to leave ``reduction`` of a leaf's E² (1/4: the error halves).  A round takes at
     most the leaves that carry ``bulk`` of Σ E² (Dörfler's θ), so a far-off estimate is
     approached in several rounds, each re-estimated, rather than by splitting everything.
-    Leaves with no axis left to split do not qualify.  Empty when the target is met.
+    Leaves with no axis left to split do not qualify, and when their error alone exceeds the
+    allowance no split can meet the target: the result is empty then too (the plan stops at
+    ``max_level``) rather than splitting every other leaf in vain.  Empty when the target is met.
     """
     if not (0.0 < target and 0.0 < safety <= 1.0 and 0.0 <= reduction < 1.0 and 0.0 < bulk <= 1.0):
         raise TableError(f"target must be > 0, safety and bulk in (0, 1] and reduction in [0, 1); got "
@@ -211,6 +213,9 @@ def marked(table: RefinedTable, est: RefinedEstimate, target: float, safety: flo
     if not np.isfinite(total):  # leaves without an estimate (roots) are split first, along every axis
         keep = np.flatnonzero(~np.isfinite(est.err2) & (est.axes > 0))
         return est.leaves[keep], est.axes[keep]
+    floor = float(np.sum(est.err2[est.axes == 0]))  # in leaves already at max_level on every axis
+    if floor >= allowed:  # no split can bring the estimate to the target: stop rather than split all else
+        return none, none
     can = np.flatnonzero((est.axes > 0) & (est.err2 > 0.0))
     order = can[np.argsort(-est.err2[can], kind="stable")]
     gained = np.cumsum(est.err2[order])

@@ -178,3 +178,32 @@ def test_only_the_axes_a_function_varies_along_are_marked(name, axis, f):
     others = np.arange(layout.ndim) != axis
     assert np.all(table.level[table.leaves()][:, others] == 1)  # never split again along the others
     assert table.level[:, axis].max() == 2
+
+
+def test_no_split_is_asked_when_the_leaves_at_max_level_alone_miss_the_target():
+    """Where the error sits in leaves that cannot be split further (a spike finer than the
+    deepest cell), splitting every other leaf cannot meet the target: marked() says so (empty)
+    instead of splitting them all, round after round (a measured satin once took 64,505
+    readings for nothing)."""
+    layout = RefinedLayout("iso3")
+    spike = lambda x: (1.0 + 50.0 * np.exp(-((x[..., 0] - 0.4) ** 2 + (x[..., 1] - 0.4) ** 2) / 0.01)
+                       + 0.1 * x[..., 2] ** 2)[..., None]  # noqa: E731
+    table = RefinedTable.empty(layout, (2, 2, 2), 2)
+    measure(table, spike)
+    table.refine(table.leaves())
+    measure(table, spike)
+    first = table.leaves()[:8]  # the cells of root 0 (holding the spike) go to max_level
+    table.refine(first)
+    measure(table, spike)
+    est = estimate(table)
+    stuck = est.axes == 0
+    assert stuck.any() and (~stuck).any()
+    floor = float(np.sum(est.err2[stuck]))
+    assert 0.0 < floor < float(np.sum(est.err2[np.isfinite(est.err2)]))
+    target = 0.99 * math.sqrt(floor / est.norm2)  # just under what the stuck leaves alone leave
+    leaves, axes = marked(table, est, target, safety=1.0)
+    assert len(leaves) == 0 and len(axes) == 0
+    total = float(np.sum(est.err2))
+    if math.isfinite(total):  # a target between the floor and the total is still worked towards
+        leaves, _ = marked(table, est, math.sqrt((floor + 0.5 * (total - floor)) / est.norm2), safety=1.0)
+        assert len(leaves) and not np.any(np.isin(leaves, est.leaves[stuck]))
