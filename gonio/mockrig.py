@@ -67,7 +67,8 @@ class MockRig:
 
 
 def start_mock(sample: Any, *, seed: int = 0, time_scale: float = 0.0, ideal: bool = False,
-               faults: Mapping[str, Any] | None = None, baudrate: int | None = None) -> MockRig:
+               faults: Mapping[str, Any] | None = None, baudrate: int | None = None,
+               config: InstrumentConfig | None = None) -> MockRig:
     """Serve the three devices of a simulated instrument measuring ``sample`` on ptys.
 
     Parameters
@@ -84,8 +85,10 @@ def start_mock(sample: Any, *, seed: int = 0, time_scale: float = 0.0, ideal: bo
         Fault injection per device, as :func:`drivers.mock.serve` takes it.
     baudrate : int, optional
         Emulated line speed.
+    config : InstrumentConfig, optional
+        The instrument (default :func:`instrument_config` of ``ideal``).
     """
-    config = instrument_config(ideal)
+    config = config or instrument_config(ideal)
     warm_up(sample, config)
     server = serve(sample, config=config, seed=seed, time_scale=time_scale, faults=faults, baudrate=baudrate)
     return MockRig(server)
@@ -121,9 +124,26 @@ def warm_up(sample: Any, config: InstrumentConfig) -> None:
     inst.measure()
 
 
-def instrument_config(ideal: bool = False) -> InstrumentConfig:
-    """The configuration :func:`start_mock` uses."""
-    return InstrumentConfig.ideal() if ideal else InstrumentConfig()
+def instrument_config(ideal: bool = False, divergence_deg: float = 0.0,
+                      aperture_deg: float = 0.0) -> InstrumentConfig:
+    """The configuration :func:`start_mock` uses: the default instrument (or the ideal one),
+    with the beam divergence and the detector's aperture half-angle (deg) replaced where
+    given (> 0).  A narrower aperture smears less and collects less light: the detector's
+    signal falls as its solid angle, so the same noise needs a longer integration."""
+    config = InstrumentConfig.ideal() if ideal else InstrumentConfig()
+    if divergence_deg or aperture_deg:
+        beam = math.radians(divergence_deg) if divergence_deg else config.source.divergence
+        aperture = math.radians(aperture_deg) if aperture_deg else config.detector.aperture_half_angle
+        config = config.with_cones(beam, aperture)
+    return config
 
 
-__all__ = ["MockRig", "start_mock", "mock_gonioreflectometer", "instrument_config", "warm_up", "CALIBRATION_POSES"]
+def mock_config(mock: Mapping[str, Any]) -> InstrumentConfig:
+    """The configuration of a campaign's ``[instrument.mock]`` table (``ideal``, ``divergence_deg``,
+    ``aperture_deg``)."""
+    return instrument_config(bool(mock.get("ideal", False)), float(mock.get("divergence_deg", 0.0)),
+                             float(mock.get("aperture_deg", 0.0)))
+
+
+__all__ = ["MockRig", "start_mock", "mock_gonioreflectometer", "instrument_config", "mock_config", "warm_up",
+           "CALIBRATION_POSES"]

@@ -100,6 +100,10 @@ SCHEMA = {
         "mock": Table({
             "time_scale": Field(float, default=0.0, lo=0.0, hi=1e6),
             "ideal": Field(bool, default=False),
+            "divergence_deg": Field(float, default=0.0, lo=0.0, hi=5.0,
+                                    doc="beam half-angle (0 = the instrument's 0.1°)"),
+            "aperture_deg": Field(float, default=0.0, lo=0.0, hi=10.0,
+                                  doc="detector acceptance half-angle (0 = the instrument's 0.5°)"),
             "baud": Field(int, default=0, lo=0, doc="0 = memory speed"),
             "restore_state": Field(bool, default=True,
                                    doc="on resume, re-send the logged commands to the fresh mock"),

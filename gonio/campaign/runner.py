@@ -71,9 +71,9 @@ def _order(campaign: Campaign) -> Any:
 
     config = None
     if campaign.uses_mock:
-        from gonio.mockrig import instrument_config
+        from gonio.mockrig import mock_config
 
-        config = instrument_config(campaign.spec["instrument"].get("mock", {}).get("ideal", False))
+        config = mock_config(campaign.spec["instrument"].get("mock", {}))
     return Scheduler(MotionModel.from_config(config), budget_s=1.0)
 
 
@@ -287,11 +287,11 @@ def connected(campaign: Campaign) -> Iterator[Connection]:
             yield Connection(gonio, np.asarray(ref) if ref else np.ones(1), operator_exchange,
                              getattr(campaign.sample, "wavelengths_nm", None))
         return
-    from gonio.mockrig import start_mock
+    from gonio.mockrig import mock_config, start_mock
 
     mock = inst.get("mock", {})
     with start_mock(campaign.sample, seed=campaign.spec["seed"], time_scale=mock.get("time_scale", 0.0),
-                    ideal=mock.get("ideal", False), faults=mock.get("faults"),
+                    config=mock_config(mock), faults=mock.get("faults"),
                     baudrate=mock.get("baud") or None) as rig:
         with Gonioreflectometer.connect(rig.urls, **options) as gonio:
             yield Connection(gonio, np.asarray(ref) if ref else rig.reference_fr(), rig.exchange,

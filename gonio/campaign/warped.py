@@ -84,9 +84,9 @@ def build(plan: Mapping[str, Any], **opts: Any) -> Any:
 
 def instrument_config(spec: Mapping[str, Any]) -> InstrumentConfig:
     """The configuration the campaign's instrument has (the mock's; the default one for real ports)."""
-    from gonio.mockrig import instrument_config as mock_config
+    from gonio.mockrig import mock_config
 
-    return mock_config(spec.get("instrument", {}).get("mock", {}).get("ideal", False))
+    return mock_config(spec.get("instrument", {}).get("mock", {}))
 
 
 def estimate_hours(poses: np.ndarray, spec: Mapping[str, Any], config: InstrumentConfig, channels: int) -> float:

@@ -7,17 +7,20 @@ Grids are small and the mock runs at time scale 0 so the module stays well under
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 import tables
 from gonio.campaign import run_campaign
 from gonio.campaign.plan import calibrated_rows, calibration_groups
+from gonio.errors import CampaignFileError
 from gonio.schedule.motion import MotionModel
 from gonio.plans import Symmetry, cover, expected_count
 from gonio.poses import directions
 from gonio.scene import parse_scene
-from gonio_campaign_helpers import error_bound, make_campaign, watchdog  # noqa: F401
+from gonio_campaign_helpers import GGX_GOLD, error_bound, make_campaign, watchdog  # noqa: F401
 from sim.instrument import InstrumentConfig
 from tables.metrics import cosine_weighted_rel_rmse
 from tables.store import FLAG_BLIND, FLAG_CALIBRATION, CampaignReader
@@ -260,3 +263,21 @@ def test_campaign_on_named_ports_as_on_hardware(tmp_path):
     assert summary.readings == 3 and not summary.blind
     # uncalibrated: the detector's 2 % responsivity error shows, nothing else
     assert summary.reading_error == pytest.approx(0.02, abs=0.01)
+
+
+def test_the_mock_takes_the_campaigns_cones(tmp_path):
+    """[instrument.mock] divergence_deg / aperture_deg set the mock's cones: on a sharp lobe
+    narrower cones smear the readings less (noise-free instrument: the smear alone)."""
+    from gonio.mockrig import mock_config
+
+    sharp = {**GGX_GOLD, "alpha": 0.05}
+    errors = {}
+    for label, cones in (("default", {}), ("narrow", {"divergence_deg": 0.05, "aperture_deg": 0.25})):
+        camp = make_campaign(tmp_path, label, sample=sharp, instrument={"mock": {"ideal": True, **cones}})
+        errors[label] = run_campaign(camp, progress=False).reading_error
+    assert 0.0 < errors["narrow"] < 0.5 * errors["default"]
+    cfg = mock_config({"aperture_deg": 0.25})
+    assert cfg.detector.aperture_half_angle == pytest.approx(math.radians(0.25))
+    assert cfg.source.divergence == mock_config({}).source.divergence
+    with pytest.raises(CampaignFileError, match="aperture_deg"):
+        make_campaign(tmp_path, "bad", instrument={"mock": {"aperture_deg": -1.0}})
