@@ -26,6 +26,9 @@ import argparse
 import math
 import sys
 import time
+from typing import Any
+
+import numpy as np
 
 from bench_refine import INTEGRATION_S, OUTPUT, truth_of
 from gonio.campaign.file import checked_plan
@@ -37,7 +40,7 @@ from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 DEG = math.pi / 180.0
 
 
-def smear(truth, pairs, scale: float) -> float:
+def smear(truth: Any, pairs: tuple[np.ndarray, np.ndarray], scale: float) -> float:
     """Cone average (default cones x ``scale``) against the point value."""
     cfg = InstrumentConfig()
     wi, wo = pairs
@@ -55,7 +58,7 @@ def instruments() -> list[tuple[str, InstrumentConfig, float]]:
             ("ideal, cones kept", InstrumentConfig.ideal(), INTEGRATION_S)]
 
 
-def point_values(truth, plan, pairs) -> str:
+def point_values(truth: Any, plan: dict, pairs: tuple[np.ndarray, np.ndarray]) -> str:
     """The same plan answered with the sample's point values (no instrument): the tree alone."""
     from gonio.campaign.refine import build
     from gonio.plans import run_offline

@@ -9,6 +9,7 @@ table answers everywhere, and an answer far from its measured cells is a guess.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from gonio.commands.info import PROBE_S
 from gonio.errors import UsageError
@@ -80,7 +81,7 @@ def other_tables(path: str) -> dict[str, str]:
     return found
 
 
-def load_other(path: str, name: str, kind: str):
+def load_other(path: str, name: str, kind: str) -> Any:
     """The refined or warped table ``name`` of a file."""
     from tables.refined.store import load_refined
     from tables.h5warped import load_warped
