@@ -72,6 +72,23 @@ def test_refine_plan_meets_its_target_against_the_sample_and_measures_each_pose_
     assert c["depth"] == 4 and c["leaves"] < 0.1 * (3 * 2 ** 4) ** 3
 
 
+def test_an_anisotropic_sample_refines_in_four_dimensions_and_stays_anisotropic():
+    wide = {**ANISO, "alpha": [0.5, 0.25]}
+    truth, msgs, result = offline(wide, layout=RefinedLayout("aniso4", 80 * DEG), base=(2, 4, 2, 4), target=0.2,
+                                  max_level=2)
+    t = result.table
+    assert result.stopped == "target" and t.layout.ndim == 4 and not t.is_isotropic
+    wi, wo = sample_pairs(1 << 13, seed=3)
+    err = cosine_weighted_rel_rmse(truth.eval(wi, wo), t.eval(wi, wo), wi[:, 2])
+    assert err < 0.3 and 0.5 < result.estimates[-1] / err < 2.0
+
+    def turn(w, a):
+        return np.stack([np.cos(a) * w[:, 0] - np.sin(a) * w[:, 1], np.sin(a) * w[:, 0] + np.cos(a) * w[:, 1],
+                         w[:, 2]], axis=-1)
+    moved = np.abs(t.eval(turn(wi, 0.7), turn(wo, 0.7)) - t.eval(wi, wo)).max()
+    assert moved > 0.01 * np.abs(truth.eval(wi, wo)).max()  # a turn about the normal changes it
+
+
 def test_refine_plan_is_deterministic_and_stops_on_budget_and_depth():
     _, m1, r1 = offline(target=0.02)
     _, m2, r2 = offline(target=0.02)
