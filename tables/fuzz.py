@@ -105,6 +105,7 @@ def read_everything(path: str) -> None:
             for name in tf:
                 t = tf[name]
                 np.asarray(t.values).sum()
+        _read_groups(path)
         try:
             reader = CampaignReader(path, timeout_s=PROBE_S)
         except tables.TableError as exc:
@@ -120,6 +121,24 @@ def read_everything(path: str) -> None:
 
     readers = {".binary": read_merl, ".bsdf": read_rgl, ".astm": read_astm}
     readers[os.path.splitext(path)[1].lower()](path)
+
+
+def _read_groups(path: str) -> None:
+    """Every warped table, NDF and refined tree of a file, read as ``gonio info`` reads them,
+    and each refined tree evaluated (its kernel walks the tree a file gave it)."""
+    import numpy as np
+
+    from tables.h5groups import names
+    from tables.h5warped import load_ndf, load_warped
+    from tables.refined.store import load_refined
+
+    for root, load in (("warped", load_warped), ("ndf", load_ndf), ("refined", load_refined)):
+        for name in names(path, root):
+            table = load(path, name)
+            if root == "refined":
+                rng = np.random.default_rng(0)
+                lo, hi = table.layout.lo, table.layout.hi
+                table.eval_coords(lo + (hi - lo) * rng.random((64, table.layout.ndim))).sum()
 
 
 def _worker() -> None:

@@ -24,6 +24,19 @@ from tables.store import CampaignStore, new_batch
 MEASURED = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "measured"
 
 
+def _refined_seed(rng: np.random.Generator):
+    """A small refined tree (iso3, one split round) with 3 channels."""
+    from tables.refined import RefinedLayout, RefinedTable
+
+    tree = RefinedTable.empty(RefinedLayout("iso3"), (2, 2, 2), 2, name="tree")
+    for _ in range(2):
+        ids = np.flatnonzero(tree.status == 0)
+        tree.set_readings(ids, rng.random((len(ids), 3)), np.ones(len(ids), bool))
+        if _ == 0:
+            tree.refine(tree.leaves()[:4])
+    return tree
+
+
 def _seed_files(folder: pathlib.Path) -> list[pathlib.Path]:
     """A table file, a finished campaign with a table, and a campaign a live SWMR writer holds."""
     folder.mkdir()
@@ -35,6 +48,7 @@ def _seed_files(folder: pathlib.Path) -> list[pathlib.Path]:
         for k in range(3):
             store.append(new_batch(5, 3, value=rng.random((5, 3)), uncertainty=rng.random((5, 3))))
         store.write_table(tables.Table(spherical4(2, 4, 2, 4), rng.random((2, 4, 2, 4, 3)), name="measured"))
+        store.write_table(_refined_seed(rng), "tree")  # a /refined group too: its reader and kernel
     live = CampaignStore.create(folder / "live.h5", 1, spec={"name": "live"}, chunk_rows=4)
     live.append(new_batch(6, 1, value=rng.random((6, 1))))
     shutil.copyfile(folder / "live.h5", folder / "killed.h5")  # the bytes a kill -9 leaves
