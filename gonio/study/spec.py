@@ -9,6 +9,8 @@ A spec is a plain dict (the shape of a TOML table)::
     resolutions = [4, 8]           # n: half/difference grid n x n x 2n (θh, θd, φd)
     plans = ["full", "reduced", "adaptive", "scene"]
     integration_s = [0.01, 0.1]    # detector integration time per reading (noise level)
+    apertures_deg = [0.0]          # detector acceptance half-angles (0 = the instrument's 0.5°):
+                                   # narrower smears less and collects less light (more noise)
     codecs = [{ codec = "lossless" }, { codec = "lowrank", rank = 2 }]
     methods = ["nearest", "linear"]
     queries = 10000                # queries timed per point (1e6 in the full preset)
@@ -67,13 +69,13 @@ _CODECS_SMALL = [{"codec": "lossless"}, {"codec": "quantized", "mode": "log-u16"
 PRESETS: dict[str, dict[str, Any]] = {
     "small": {"resolutions": [4, 8], "plans": list(DEFAULT_PLANS), "integration_s": [0.01, 0.1],
               "codecs": _CODECS_SMALL, "methods": ["nearest", "linear"], "queries": 10_000,
-              "metric_pairs": 1 << 14, "images": False, "seed": 0},
+              "metric_pairs": 1 << 14, "images": False, "seed": 0, "apertures_deg": [0.0]},
     "full": {"resolutions": [4, 8, 12, 16], "plans": list(DEFAULT_PLANS), "integration_s": [0.001, 0.1],
              "codecs": _CODECS_SMALL + [{"codec": "lowrank", "rank": 4},
                                         {"codec": "quantized", "mode": "mantissa", "bits": 6},
                                         {"codec": "factored", "nodes": [90, 32, 32, 32]}],
              "methods": ["nearest", "linear", "cubic"], "queries": 1_000_000,
-             "metric_pairs": 1 << 16, "images": True, "seed": 0},
+             "metric_pairs": 1 << 16, "images": True, "seed": 0, "apertures_deg": [0.0]},
 }
 KEYS = {"sample", "out", "preset"} | set(PRESETS["small"])
 
@@ -109,12 +111,12 @@ def _choices(spec: Mapping[str, Any], key: str, allowed: tuple[str, ...]) -> lis
     return values
 
 
-def _floats(spec: Mapping[str, Any], key: str, lo: float, hi: float) -> list[float]:
+def _floats(spec: Mapping[str, Any], key: str, lo: float, hi: float, unit: str = "s") -> list[float]:
     values = _list(spec, key)
     for k, v in enumerate(values):
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v <= hi and math.isfinite(v)
         if not ok:
-            _fail(f"{key}[{k}]", f"must be a number in [{lo:g}, {hi:g}] s; got {v!r}")
+            _fail(f"{key}[{k}]", f"must be a number in [{lo:g}, {hi:g}] {unit}; got {v!r}")
     return [float(v) for v in values]
 
 
@@ -190,6 +192,7 @@ def check_study(spec: Mapping[str, Any]) -> dict[str, Any]:
     full["plans"] = _choices(full, "plans", PLAN_KINDS)
     full["methods"] = _choices(full, "methods", METHODS)
     full["integration_s"] = _floats(full, "integration_s", 1e-5, 100.0)
+    full["apertures_deg"] = _floats(full, "apertures_deg", 0.0, 10.0, "deg")
     full["codecs"] = _codecs(full)
     full["queries"] = _positive_int(full, "queries", 1, 10_000_000)
     full["metric_pairs"] = _positive_int(full, "metric_pairs", 64, 1 << 22)

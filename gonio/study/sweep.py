@@ -1,7 +1,9 @@
 """``gonio study``: error against cost for every way of acquiring, storing and querying a BRDF.
 
-For one sample, :func:`run_study` sweeps acquisition resolution x plan kind x integration
-time (each one simulated acquisition, :func:`gonio.study.acquire.acquire`), then for each
+For one sample, :func:`run_study` sweeps acquisition resolution x plan kind x detector
+aperture x integration time (each one simulated acquisition,
+:func:`gonio.study.acquire.acquire`; a narrower aperture smears less and collects less
+light, so its noise, and the integration that buys it back, show in the points), then for each
 table every codec x interpolation method (:func:`tables.codecs.encode`), plus the
 uncompressed table itself (codec ``none``).  Each point records
 
@@ -24,6 +26,7 @@ Artefacts (:mod:`gonio.study.plots`): ``study.csv``, ``study.md`` and the plots
 from __future__ import annotations
 
 import functools
+import math
 import pathlib
 import time
 from dataclasses import dataclass, field
@@ -212,23 +215,34 @@ def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> l
             for kind in spec["plans"]:
                 plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)),
                                              bool(getattr(truth, "is_isotropic", False)))
-                for t_int in spec["integration_s"]:
-                    try:
-                        acq = acquire(truth, plan, output, t_int, spec["seed"])
-                    except (NoLobeError, NDFRecoveryError) as exc:  # a warped plan on a diffuse sample
-                        if progress:
-                            progress(f"{kind} n={n} t={t_int:g} s: skipped ({exc})")
-                        continue
-                    valid = valid_nodes(acq.table)
-                    head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
-                            "readings": acq.readings, "valid_cells": int(valid),
-                            "instrument_s": acq.instrument_s, "instrument_h": acq.instrument_s / 3600.0,
-                            "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
-                    rows += [{**head, **p} for p in encoded_points(truth, acq, spec)]
-                    if progress:
-                        progress(f"{kind} n={n} t={t_int:g} s: {acq.readings} readings, "
-                                 f"{acq.instrument_s / 3600:.2f} instrument h")
+                for aperture in spec["apertures_deg"]:
+                    for t_int in spec["integration_s"]:
+                        rows += acquisition_points(truth, spec, (kind, n, plan, output), aperture, t_int, progress)
     return rows
+
+
+def acquisition_points(truth: Any, spec: Mapping[str, Any], planned: tuple, aperture_deg: float, t_int: float,
+                       progress: Any = None) -> list[dict[str, Any]]:
+    """The points of one acquisition: ``planned`` = (kind, n, plan, output), the detector's
+    aperture half-angle (deg; 0 = the instrument's) and the integration time (s)."""
+    from gonio.mockrig import mock_config
+
+    kind, n, plan, output = planned
+    config = mock_config({"aperture_deg": aperture_deg})
+    label = f"{kind} n={n} t={t_int:g} s" + (f" aperture {aperture_deg:g}°" if aperture_deg else "")
+    try:
+        acq = acquire(truth, plan, output, t_int, spec["seed"], config=config)
+    except (NoLobeError, NDFRecoveryError) as exc:  # a warped plan on a diffuse sample
+        if progress:
+            progress(f"{label}: skipped ({exc})")
+        return []
+    head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
+            "aperture_deg": math.degrees(config.detector.aperture_half_angle), "readings": acq.readings,
+            "valid_cells": valid_nodes(acq.table), "instrument_s": acq.instrument_s,
+            "instrument_h": acq.instrument_s / 3600.0, "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
+    if progress:
+        progress(f"{label}: {acq.readings} readings, {acq.instrument_s / 3600:.2f} instrument h")
+    return [{**head, **p} for p in encoded_points(truth, acq, spec)]
 
 
 def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
@@ -263,4 +277,5 @@ def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
     return result
 
 
-__all__ = ["StudyResult", "run_study", "study_points", "campaign_plan", "codec_label", "time_queries"]
+__all__ = ["StudyResult", "run_study", "study_points", "acquisition_points", "campaign_plan", "codec_label",
+           "time_queries"]

@@ -239,3 +239,15 @@ def test_a_warped_plan_on_a_diffuse_sample_is_skipped_and_said_so(tmp_path):
                         "queries": 1000}, progress=said.append)
     assert {r["plan"] for r in result.rows} == {"reduced"}
     assert any(line.startswith("warped n=4") and "skipped" in line and "no usable lobe" in line for line in said)
+
+
+def test_the_detector_aperture_is_swept_and_named_in_every_point(tmp_path):
+    result = run_study({"sample": "gold-ggx", "out": str(tmp_path), "resolutions": [4], "plans": ["reduced"],
+                        "integration_s": [0.01], "apertures_deg": [0.0, 0.25], "codecs": [{"codec": "lossless"}],
+                        "methods": ["linear"], "queries": 1000})
+    by = {r["aperture_deg"]: r for r in result.rows if r["codec"] == "none"}
+    assert sorted(by) == pytest.approx([0.25, 0.5])
+    assert by[min(by)]["readings"] == by[max(by)]["readings"]  # the same plan, another instrument
+    assert by[min(by)]["cos_rel_rmse"] != by[max(by)]["cos_rel_rmse"]
+    with pytest.raises(StudyError, match=r"apertures_deg\[0\]: must be a number in \[0, 10\] deg"):
+        check_study({"sample": "gold-ggx", "apertures_deg": [-1.0]})
