@@ -31,7 +31,7 @@ from gonio.plans.refine_plan import RefinedMeasured, refine_plan
 from gonio.schema import Field
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 from tables.refined.layout import LAYOUT_NAMES, RefinedLayout
-from tables.refined.table import size_problem
+from tables.refined.checks import size_problem
 
 #: Direction pairs of the table's error against the sample (uniform in solid angle, θ < 80°).
 ERROR_PAIRS = 1 << 15

@@ -27,7 +27,8 @@ from gonio.messages import Calibrate, Message
 from gonio.plans.core import BlindReason, Order, make_context, measure_batch
 from gonio.poses import Pose, pose_keys, unique_poses
 from tables.errors import TableError
-from tables.refined.table import MEASURED, PENDING, RefinedTable
+from tables.refined.checks import MEASURED, PENDING
+from tables.refined.table import RefinedTable
 from tables.refined.error import estimate, marked
 from tables.refined.layout import RefinedLayout
 

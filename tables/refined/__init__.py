@@ -6,6 +6,8 @@ This room holds:
   (``iso3``, ``iso3u``, ``aniso4``), its poses and its hemisphere weight;
 * :mod:`tables.refined.table`: :class:`RefinedTable`, the tree, its nodes and their status,
   splitting, readings and ``eval``;
+* :mod:`tables.refined.checks`: the tree's invariants and size bounds, checked before any
+  kernel walks a table (from a plan or from a file);
 * :mod:`tables.refined.error`: the a posteriori estimate of its interpolation error and the
   choice of the cells to split next;
 * :mod:`tables.refined.store`: ``/refined/<name>`` in HDF5, written and read with validation;
@@ -15,7 +17,8 @@ It imports :mod:`tables` (errors, the HDF5 helpers) and numpy/numba only.
 """
 
 from tables.refined.layout import LAYOUT_NAMES, RefinedLayout
-from tables.refined.table import FILLED, MAX_LEVEL, MEASURED, PENDING, RefinedTable, tree_problem
+from tables.refined.checks import FILLED, MAX_LEVEL, MEASURED, PENDING, tree_problem
+from tables.refined.table import RefinedTable
 from tables.refined.error import RefinedEstimate, estimate, marked
 from tables.refined.store import load_refined, read_refined_group, write_refined_group
 

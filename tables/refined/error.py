@@ -31,7 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tables.errors import TableError
-from tables.refined.table import RefinedTable, corner_bits
+from tables.refined.checks import corner_bits
+from tables.refined.table import RefinedTable
 
 Array = NDArray[np.float64]
 #: Mean square over a cell of linear interpolation's error bubble, relative to its peak²

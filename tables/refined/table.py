@@ -25,8 +25,6 @@ cell, ``base[k] · 2^max_level`` per axis, wrapped on periodic axes.
 
 from __future__ import annotations
 
-import itertools
-import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -35,34 +33,12 @@ from numpy.typing import ArrayLike, NDArray
 from sim.brdf.base import BRDF
 from tables.errors import TableError
 from tables.refined._kernels import refined_eval
+from tables.refined.checks import (FILLED, MAX_LEVEL, MAX_ROOTS, MEASURED, PENDING, array_problem, corner_bits,
+                                   root_origins, size_problem, tree_problem)
 from tables.refined.layout import RefinedLayout
 
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
-PENDING, MEASURED, FILLED = 0, 1, 2
-#: Deepest refinement a table may have (2^12 finest cells per base cell and axis).
-MAX_LEVEL = 12
-#: Most root cells a table may have (the base grid: 64^3 or 16^4).
-MAX_ROOTS = 1 << 18
-
-
-def corner_bits(d: int) -> Index:
-    """The 2^d corner offsets in {0, 1}^d, axis 0 slowest (the kernel's bit order), (2^d, d)."""
-    return np.asarray(list(itertools.product((0, 1), repeat=d)), dtype=np.int64).reshape(-1, d)
-
-
-def size_problem(d: int, base: Sequence[int], max_level: int) -> str:
-    """What makes a lattice of ``base`` roots halved ``max_level`` times too big ("" if nothing):
-    more than :data:`MAX_ROOTS` roots, or node keys (one int64 per node) that would overflow."""
-    if len(base) != d or any(not isinstance(b, (int, np.integer)) or b < 1 for b in base):
-        return f"base must be {d} integers >= 1; got {tuple(base)!r}"
-    if not isinstance(max_level, (int, np.integer)) or not 0 <= max_level <= MAX_LEVEL:
-        return f"max_level must be an integer in [0, {MAX_LEVEL}]; got {max_level!r}"
-    if math.prod(int(b) for b in base) > MAX_ROOTS:
-        return f"base {tuple(base)} has {math.prod(int(b) for b in base):,} root cells; at most {MAX_ROOTS:,}"
-    if math.prod((int(b) << int(max_level)) + 1 for b in base) >= 1 << 62:
-        return f"base {tuple(base)} halved {max_level} times gives more lattice nodes than int64 keys hold"
-    return ""
 
 
 class RefinedTable(BRDF):
@@ -116,8 +92,7 @@ class RefinedTable(BRDF):
         problem = size_problem(d, base, max_level)
         if problem:
             raise TableError(f"{problem} (axes {layout.axes})")
-        size = 1 << int(max_level)
-        origin = np.asarray(list(itertools.product(*[range(b) for b in base])), dtype=np.int64).reshape(-1, d) * size
+        origin = root_origins(base, max_level)
         table = cls(layout, base, max_level, np.zeros((0, d)), np.zeros((0, 0)), np.zeros(0), np.zeros((0, d)),
                     np.zeros((0, d)), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((0, 1 << d)), **kw)
         table._add_cells(origin, np.zeros_like(origin), -1)
@@ -333,81 +308,10 @@ class RefinedTable(BRDF):
                 "leaves": int(np.sum(self.child < 0)), "depth": int(self.level.max(initial=0))}
 
     def _check(self) -> None:
-        d, n, m = self.layout.ndim, len(self.lattice), len(self.origin)
-        problem = size_problem(d, self.base, self.max_level)
-        if problem:
-            raise TableError(f"refined table: {problem}")
-        shapes = {"lattice": (self.lattice.shape, (n, d)), "status": (self.status.shape, (n,)),
-                  "origin": (self.origin.shape, (m, d)), "level": (self.level.shape, (m, d)),
-                  "child": (self.child.shape, (m,)), "split": (self.split.shape, (m,)),
-                  "parent": (self.parent.shape, (m,)),
-                  "corners": (self.corners.shape, (m, 1 << d))}
-        for key, (got, want) in shapes.items():
-            if got != want:
-                raise TableError(f"refined table: {key} must have shape {want}; got {got}")
-        if self.values.ndim != 2 or self.values.shape[0] not in (0, n) or (n and self.values.shape[0] != n
-                                                                            and self.values.shape[1]):
-            raise TableError(f"refined table: values must be (N = {n}, C); got {self.values.shape}")
-        if m and (self.corners.min() < 0 or self.corners.max() >= n or self.child.max() >= m
-                  or self.child.min() < -1 or self.parent.max() >= m or self.level.max() > self.max_level
-                  or self.level.min() < 0 or self.split.min() < 0 or self.split.max() >= 1 << d
-                  or np.any((self.child >= 0) != (self.split > 0))):
-            raise TableError("refined table: a cell refers to a node, child, parent, level or split out of range")
-        if np.any(self.status > FILLED):
-            raise TableError("refined table: node status must be 0 (pending), 1 (measured) or 2 (filled)")
-        known = self.status != PENDING
-        if self.values.shape[0] == n and np.any(~np.isfinite(self.values[known])):
-            raise TableError("refined table: a measured or filled node value is not finite")
-        problem = tree_problem(self)
-        if problem:
-            raise TableError(f"refined table: {problem}")
+        for check in (array_problem, tree_problem):  # in order: the tree check trusts the arrays' shapes
+            problem = check(self)
+            if problem:
+                raise TableError(f"refined table: {problem}")
 
 
-def tree_problem(t: RefinedTable) -> str:
-    """What is inconsistent in the cell tree of ``t`` ("" if nothing): the roots a grid, each
-    split cell's children after it, inside it and pointing back, every corner at its place.
-
-    A tree that passes cannot send :func:`tables.refined._kernels.refined_eval` out of its
-    arrays or round a cycle (children always have larger ids than their parent).
-    """
-    d, m = t.layout.ndim, len(t.origin)
-    if m == 0 and len(t.lattice) == 0:
-        return ""  # a table being built (RefinedTable.empty adds its roots next); eval refuses it
-    roots = math.prod(t.base)  # bounded by size_problem, which _check runs first
-    ext = np.asarray(t.base, dtype=np.int64) << t.max_level
-    if m < roots:
-        return f"{m} cells cannot hold the {roots} roots of base {t.base}"
-    grid = np.asarray(list(itertools.product(*[range(b) for b in t.base])), dtype=np.int64).reshape(-1, d)
-    if np.any(t.parent[:roots] != -1):
-        return f"a cell's parent is not the cell it was split from (the roots 0 … {roots - 1} have none)"
-    if np.any(t.level[:roots]) or not np.array_equal(t.origin[:roots], grid << t.max_level):
-        return f"cells 0 … {roots - 1} must be the base grid's roots"
-    axis_bits = (t.split[:, None] >> np.arange(d - 1, -1, -1)) & 1  # (M, d)
-    n_child = np.where(t.child >= 0, 1 << axis_bits.sum(axis=1), 0)
-    inner = np.flatnonzero(t.child >= 0)
-    if np.any(t.child[inner] <= inner) or np.any(t.child[inner] + n_child[inner] > m):
-        return f"a split cell's children must follow it within the {m} cells"
-    j = np.arange(roots, m)
-    p = t.parent[j]
-    if np.any(p < 0) or np.any(p >= j) or np.any(t.child[p] < 0):
-        return "a cell's parent is not the cell it was split from (an earlier, split cell)"
-    r = j - t.child[p]
-    if np.any(r < 0) or np.any(r >= n_child[p]) or not np.array_equal(np.bincount(p, minlength=m)[:m], n_child):
-        return "a cell's parent is not the cell it was split from (its children are the cells naming it)"
-    if np.any(t.level[j] != t.level[p] + axis_bits[p]):
-        return "a child's levels must be its parent's plus one along the split axes"
-    rank = np.cumsum(axis_bits[p][:, ::-1], axis=1)[:, ::-1] - 1  # the child-index bit of each split axis
-    upper = axis_bits[p] * ((r[:, None] >> np.maximum(rank, 0)) & 1)
-    if np.any(t.origin[j] != t.origin[p] + upper * t.sizes(t.level[j])):
-        return "a child must lie in its parent's half along each split axis"
-    where = t.corner_lattice(t.origin, t.level)
-    where = np.where(t.layout.periodic, np.mod(where, ext), where)
-    if len(t.lattice) and (np.any(t.lattice < 0) or np.any(t.lattice > ext - t.layout.periodic)):
-        return "a node lies outside the lattice"
-    if not np.array_equal(t.lattice[t.corners], where):
-        return "a cell's corner nodes must sit at its corners"
-    return ""
-
-
-__all__ = ["RefinedTable", "tree_problem", "size_problem", "corner_bits", "MAX_ROOTS", "PENDING", "MEASURED",
-           "FILLED", "MAX_LEVEL"]
+__all__ = ["RefinedTable", "PENDING", "MEASURED", "FILLED", "MAX_LEVEL", "MAX_ROOTS"]
