@@ -9,8 +9,9 @@ object and the problem (files may come from anywhere; nothing is unpickled).
 
 from __future__ import annotations
 
+import json
 import os
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import h5py
 import numpy as np
@@ -30,6 +31,25 @@ def new_group(f: h5py.File, root: str, name: str) -> h5py.Group:
     if name in r:
         del r[name]
     return r.create_group(name)
+
+
+def table_attrs(kind: str, table: Any, provenance: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The attributes every table kind's group carries: ``kind``, the table's wavelengths,
+    description and provenance (``provenance`` merged over its own) and the software version."""
+    from tables.h5tables import software_version
+
+    return {"kind": kind, "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float),
+            "description": table.description,
+            "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
+            "software_version": software_version()}
+
+
+def existing_group(f: h5py.File, root: str, name: str, what: str) -> h5py.Group:
+    """``/root/name`` of an open file, or a StoreError naming what the file holds instead."""
+    where = f"/{root}/{name}"
+    if where not in f:
+        raise StoreError(f.filename, where, f"no such {what}; have {sorted(f.get(root, {}))}")
+    return f[where]
 
 
 def put_array(g: h5py.Group, key: str, a: np.ndarray, dtype: str = "<f8") -> None:
@@ -85,4 +105,4 @@ def load_first(path: str | os.PathLike, root: str, name: str | None, read: Calla
         return read(f, name if name is not None else have[0])
 
 
-__all__ = ["load_first", "names", "new_group", "put_array", "read_array", "int_attr", "str_attr", "MAX_ELEMENTS"]
+__all__ = ["load_first", "names", "table_attrs", "existing_group", "new_group", "put_array", "read_array", "int_attr", "str_attr", "MAX_ELEMENTS"]

@@ -31,7 +31,8 @@ import h5py
 import numpy as np
 
 from tables.errors import GridError, StoreError, TableError
-from tables.h5groups import int_attr, load_first, names, new_group, put_array, read_array, str_attr
+from tables.h5groups import (existing_group, int_attr, load_first, names, new_group, put_array, read_array,
+                             str_attr, table_attrs)
 from tables.h5safe import guarded, json_attr
 from tables.h5tables import MAX_CHANNELS, software_version
 from tables.retro import RetroNDF
@@ -49,12 +50,8 @@ def write_warped_group(f: h5py.File, table: WarpedTable, name: str,
         put_array(g, key, a)
     put_array(g, "valid", table.valid, "u1")
     put_array(g, "filled", table.filled, "u1")
-    g.attrs.update({
-        "kind": WARPED, "jacobian": int(table.jacobian), "channels": table.channels,
-        "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "description": table.description,
-        "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
-        "software_version": software_version(),
-    })
+    g.attrs.update({"jacobian": int(table.jacobian), "channels": table.channels,
+                    **table_attrs(WARPED, table, provenance)})
     return g.name
 
 
@@ -62,9 +59,7 @@ def read_warped_group(f: h5py.File, name: str) -> WarpedTable:
     """Read and validate ``/warped/<name>`` of an open file (StoreError on any problem)."""
     path, where = f.filename, f"/{WARPED}/{name}"
     with guarded(path, where):
-        if where not in f:
-            raise StoreError(path, where, f"no such warped table; have {sorted(f.get(WARPED, {}))}")
-        g = f[where]
+        g = existing_group(f, WARPED, name, "warped table")
         channels = int_attr(path, g, "channels")
         if not 1 <= channels <= MAX_CHANNELS:
             raise StoreError(path, f"{where}@channels", f"must be in [1, {MAX_CHANNELS}]; got {channels}")
@@ -102,9 +97,7 @@ def read_ndf_group(f: h5py.File, name: str) -> RetroNDF:
     """Read ``/ndf/<name>`` of an open file as a :class:`RetroNDF` (StoreError on any problem)."""
     path, where = f.filename, f"/{NDF}/{name}"
     with guarded(path, where):
-        if where not in f:
-            raise StoreError(path, where, f"no such NDF; have {sorted(f.get(NDF, {}))}")
-        g = f[where]
+        g = existing_group(f, NDF, name, "NDF")
         ndf = read_array(path, g, "ndf", 2)
         arrays = {k: read_array(path, g, k, 2, "ub" if k in ("measured", "filled") else "f")
                   for k in ("sigma", "g", "measured", "filled")}

@@ -18,7 +18,6 @@ the file, the object and the problem.
 
 from __future__ import annotations
 
-import json
 import os
 from typing import Any, Mapping
 
@@ -26,10 +25,11 @@ import h5py
 import numpy as np
 
 from tables.errors import StoreError, TableError
-from tables.h5groups import int_attr, load_first, new_group, put_array, read_array, str_attr
+from tables.h5groups import (existing_group, int_attr, load_first, new_group, put_array, read_array, str_attr,
+                             table_attrs)
 from tables.h5safe import guarded, json_attr
-from tables.h5tables import software_version
-from tables.refined.table import PENDING, RefinedTable
+from tables.refined.checks import PENDING
+from tables.refined.table import RefinedTable
 from tables.refined.layout import RefinedLayout
 
 REFINED = "refined"
@@ -50,13 +50,9 @@ def write_refined_group(f: h5py.File, table: RefinedTable, name: str,
         put_array(g, key, getattr(table, key), "<i8")
     put_array(g, "values", table.values)
     put_array(g, "status", table.status, "u1")
-    g.attrs.update({
-        "kind": REFINED, "layout": table.layout.name, "theta_max": float(table.layout.theta_max),
-        "base": np.asarray(table.base, dtype=np.int64), "max_level": int(table.max_level),
-        "wavelengths_nm": np.asarray(table.wavelengths_nm or [], float), "description": table.description,
-        "provenance_json": json.dumps({**table.provenance, **(provenance or {})}, sort_keys=True, default=str),
-        "software_version": software_version(),
-    })
+    g.attrs.update({"layout": table.layout.name, "theta_max": float(table.layout.theta_max),
+                    "base": np.asarray(table.base, dtype=np.int64), "max_level": int(table.max_level),
+                    **table_attrs(REFINED, table, provenance)})
     return g.name
 
 
@@ -64,9 +60,7 @@ def read_refined_group(f: h5py.File, name: str) -> RefinedTable:
     """Read and validate ``/refined/<name>`` of an open file (StoreError on any problem)."""
     path, where = f.filename, f"/{REFINED}/{name}"
     with guarded(path, where):
-        if where not in f:
-            raise StoreError(path, where, f"no such refined table; have {sorted(f.get(REFINED, {}))}")
-        g = f[where]
+        g = existing_group(f, REFINED, name, "refined table")
         arrays = {key: read_array(path, g, key, ndim, "iu") for key, ndim in _INT_ARRAYS}
         values, status = read_array(path, g, "values", 2), read_array(path, g, "status", 1, "u")
         base = np.asarray(g.attrs.get("base", []))
