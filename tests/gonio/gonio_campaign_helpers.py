@@ -44,6 +44,27 @@ def make_campaign(tmp_path: pathlib.Path, name: str = "c", **sections) -> Campai
     return check_campaign(doc, tmp_path / f"{name}.toml")
 
 
+class StopAfter:
+    """A progress sink (the runner's tqdm interface) that asks for a pause after ``after``
+    readings by setting ``stop``: ``run_campaign(c, stop=stop, progress=StopAfter(stop, 30))``."""
+
+    total = None
+
+    def __init__(self, stop: threading.Event, after: int) -> None:
+        self.stop, self.after, self.n = stop, after, 0
+
+    def update(self, k: int) -> None:
+        self.n += k
+        if self.n >= self.after:
+            self.stop.set()
+
+    def set_postfix_str(self, *a, **k) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def to_toml(doc: dict) -> str:
     """A small TOML writer for campaign documents (tables of scalars, lists and inline tables)."""
     def value(v):

@@ -18,11 +18,11 @@ from gonio.plans import never_blind, run_offline
 from gonio.plans.refine_plan import refine_plan
 from gonio.poses import directions, pose_keys
 from gonio.study.acquire import acquire
-from gonio_campaign_helpers import GGX_GOLD, make_campaign, watchdog  # noqa: F401
+from gonio_campaign_helpers import GGX_GOLD, StopAfter, make_campaign, watchdog  # noqa: F401
 from sim.brdf import from_spec
 from tables.refined.store import load_refined
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
-from tables.refined.table import FILLED, MEASURED, RefinedTable
+from tables.refined import FILLED, MEASURED, RefinedTable
 from tables.refined.layout import RefinedLayout
 from tables.store import FLAG_CALIBRATION, CampaignReader
 
@@ -173,23 +173,6 @@ def test_check_resolves_the_layout_from_the_sample_and_refuses_a_wrong_one(tmp_p
             make_campaign(tmp_path, plan=plan, sample=sample)
 
 
-def _stopper(stop: threading.Event, after: int):
-    class StopAfter:
-        n, total = 0, None
-
-        def update(self, k):
-            self.n += k
-            if self.n >= after:
-                stop.set()
-
-        def set_postfix_str(self, *a, **k):
-            pass
-
-        def close(self):
-            pass
-    return StopAfter()
-
-
 def test_refine_campaign_pauses_resumes_stores_and_queries(tmp_path, capsys):
     clean = make_campaign(tmp_path, "clean", plan=SMALL)
     ref = run_campaign(clean, progress=False)
@@ -200,7 +183,7 @@ def test_refine_campaign_pauses_resumes_stores_and_queries(tmp_path, capsys):
 
     camp = make_campaign(tmp_path, "paused", plan=SMALL)
     stop = threading.Event()
-    first = run_campaign(camp, stop=stop, progress=_stopper(stop, 100))  # inside a refinement round
+    first = run_campaign(camp, stop=stop, progress=StopAfter(stop, 100))  # inside a refinement round
     assert first.paused and 100 <= first.readings < ref.readings
     second = run_campaign(camp, resume=True, progress=False)
     assert not second.paused and second.replayed == first.readings and second.readings == ref.readings

@@ -157,27 +157,13 @@ def test_pause_from_the_api_and_resume_with_a_scheduled_order(tmp_path):
     logged reading back once, and only the missing ones are measured."""
     import threading
 
-    from gonio_campaign_helpers import make_campaign
+    from gonio_campaign_helpers import StopAfter, make_campaign
 
     plan = {**PLAN, "order": "scheduled", "batch_size": 40}
     campaign = make_campaign(tmp_path, "sched", plan=plan)
     stop = threading.Event()
 
-    class StopAfter:  # a progress sink that asks for a pause after 20 readings
-        n, total = 0, None
-
-        def update(self, k):
-            self.n += k
-            if self.n >= 20:
-                stop.set()
-
-        def set_postfix_str(self, *a, **k):
-            pass
-
-        def close(self):
-            pass
-
-    first = run_campaign(campaign, stop=stop, progress=StopAfter())
+    first = run_campaign(campaign, stop=stop, progress=StopAfter(stop, 20))  # a pause after 20 readings
     assert first.paused and first.readings == 20
     second = run_campaign(campaign, resume=True, progress=False)
     assert not second.paused and second.replayed == 20

@@ -17,7 +17,7 @@ from gonio.messages import Blind, Calibrate, Checkpoint, Measure
 from gonio.plans import never_blind, run_offline
 from gonio.plans.warped_plan import blind_cone, retro_ndf_plan, retro_poses, warped_plan, warped_poses
 from gonio.poses import directions
-from gonio_campaign_helpers import GGX_GOLD, make_campaign, to_toml, watchdog  # noqa: F401
+from gonio_campaign_helpers import GGX_GOLD, StopAfter, make_campaign, to_toml, watchdog  # noqa: F401
 from sim.brdf import from_spec
 from tables.formats.rgl import read_rgl
 from tables.h5warped import load_ndf, load_warped
@@ -121,23 +121,6 @@ def test_retro_campaign_reports_the_ndf_error_and_the_offset_bias(tmp_path):
     assert np.array_equal(load_ndf(c.output).ndf.shape, (2, 16))
 
 
-def _stopper(stop: threading.Event, after: int):
-    class StopAfter:
-        n, total = 0, None
-
-        def update(self, k):
-            self.n += k
-            if self.n >= after:
-                stop.set()
-
-        def set_postfix_str(self, *a, **k):
-            pass
-
-        def close(self):
-            pass
-    return StopAfter()
-
-
 def test_warped_campaign_pauses_resumes_stores_and_exports(tmp_path, capsys):
     clean = make_campaign(tmp_path, "clean", plan=SMALL)
     ref = run_campaign(clean, progress=False)
@@ -148,7 +131,7 @@ def test_warped_campaign_pauses_resumes_stores_and_exports(tmp_path, capsys):
 
     camp = make_campaign(tmp_path, "paused", plan=SMALL)
     stop = threading.Event()
-    first = run_campaign(camp, stop=stop, progress=_stopper(stop, 30))  # inside the warped pass
+    first = run_campaign(camp, stop=stop, progress=StopAfter(stop, 30))  # inside the warped pass
     assert first.paused and first.readings == 30
     second = run_campaign(camp, resume=True, progress=False)
     assert not second.paused and second.replayed == 30 and second.readings == ref.readings
