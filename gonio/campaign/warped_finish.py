@@ -65,6 +65,14 @@ def ndf_report(ndf: RetroNDF, sample: Any, plan: dict) -> tuple[float | None, fl
     return err, bias, lines
 
 
+def warped_table(result: WarpedMeasured, **kw: Any) -> Any:
+    """The :class:`~tables.warped.WarpedTable` of a warped plan's result, its blind nodes
+    filled (:func:`tables.warped_fill.from_partial_readings`; ``kw`` go to the table)."""
+    if result.grid is None:
+        raise CampaignError("the warped plan ended without its warped pass; nothing to store")
+    return from_partial_readings(result.grid, result.f_r, result.measured, **kw)
+
+
 def finish_warped(summary: Any, campaign: Campaign, log: CampaignLog, rows: Any, ref: Any, wavelengths: Any,
                   result: Any) -> None:
     """Store the plan's result in the campaign file and fill in ``summary`` (module docstring)."""
@@ -85,12 +93,10 @@ def finish_warped(summary: Any, campaign: Campaign, log: CampaignLog, rows: Any,
         summary.cells, summary.valid_cells = int(keep.size), int(retro.ndf.measured.reshape(-1)[keep].sum())
         summary.filled_cells = int(retro.ndf.filled.reshape(-1)[keep].sum())
         return
-    if result.grid is None:
-        raise CampaignError("the warped plan ended without its warped pass; nothing to store")
     channels = result.f_r.shape[-1]
     wl = tuple(float(w) for w in wavelengths) if wavelengths is not None and len(wavelengths) == channels else None
-    table = from_partial_readings(result.grid, result.f_r, result.measured, wavelengths_nm=wl,
-                                  description=spec["name"] or "gonio warped campaign", provenance=prov)
+    table = warped_table(result, wavelengths_nm=wl, description=spec["name"] or "gonio warped campaign",
+                         provenance=prov)
     log.store.write_table(table, name)
     summary.group, summary.table = "warped", name
     summary.cells, summary.valid_cells = int(result.up.sum()), int(table.valid.sum())

@@ -36,7 +36,6 @@ from sim.instrument import InstrumentConfig, VirtualInstrument, calibrate
 from sim.instrument.readout import FLAG_DARK as SIM_DARK
 from sim.instrument.readout import FLAG_SATURATED as SIM_SATURATED
 from tables.store import FLAG_DARK, FLAG_SATURATED, new_batch
-from tables.table import Table
 
 #: Repeats per calibration pose (the campaign default, ``[calibration] repeats``).
 CALIBRATION_REPEATS = 2
@@ -179,13 +178,13 @@ def acquire(sample: Any, plan: Mapping[str, Any], output: Mapping[str, Any], int
 
 def _table(plan: Mapping[str, Any], result: Any, rows: NDArray, output: Mapping[str, Any]) -> Any:
     """The acquisition's table: a refine plan's tree, a warped plan's WarpedTable (blind
-    nodes filled, :func:`tables.warped_fill.from_partial_readings`), else the gridded readings."""
+    nodes filled, as a campaign fills them), else the gridded readings."""
     if plan["kind"] == "refine":
         return result.table
     if plan["kind"] == "warped":
-        from tables.warped_fill import from_partial_readings
+        from gonio.campaign.warped_finish import warped_table
 
-        return from_partial_readings(result.grid, result.f_r, result.measured)
+        return warped_table(result)
     return grid_readings(rows, plan, output)
 
 
