@@ -1,0 +1,133 @@
+"""Dask clusters for the work that outgrows one process: studies and ground-truth tables.
+
+:func:`dask_client` is the one way in.  With no scheduler it starts an embedded local
+cluster of worker *processes* (one thread each, so numba kernels and the mock instrument's
+ptys do not fight over the GIL), sized to the machine or to ``workers``; with an address
+(``tcp://host:8786``) it connects to a real cluster started with ``dask scheduler`` and
+``dask worker ADDRESS``; with a :class:`distributed.Client` it uses that client as given.
+Nothing here schedules, pools or talks on a wire itself: Dask does (docs/scale.md).
+
+:func:`task_seed` derives every task's random seed from the run's seed and the task's own
+key (never from a shared stream), so results are identical whatever the number of workers
+and the order in which tasks finish.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+from typing import Any, Iterator
+
+from gonio.errors import GonioError
+
+#: Most local worker processes :func:`dask_client` starts.
+MAX_LOCAL_WORKERS = 256
+#: Seconds to wait for a scheduler at an address before giving up.
+CONNECT_TIMEOUT_S = 5.0
+
+
+class ClusterError(GonioError):
+    """A Dask cluster could not be reached, started or used; the message names it."""
+
+
+def local_workers(workers: int | None = None) -> int:
+    """Worker processes for an embedded cluster: ``workers``, else the usable cores.
+
+    Raises
+    ------
+    ClusterError
+        ``workers`` is not an integer in 1..:data:`MAX_LOCAL_WORKERS`.
+    """
+    if workers is None:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):  # pragma: no cover - not Linux
+            return max(1, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_LOCAL_WORKERS:
+        raise ClusterError(f"workers must be an integer in 1..{MAX_LOCAL_WORKERS}; got {workers!r}")
+    return workers
+
+
+def _connect(address: str, timeout_s: float) -> Any:
+    from distributed import Client
+
+    if not isinstance(address, str) or not address.strip():
+        raise ClusterError(f"scheduler address must be a non-empty string such as tcp://host:8786; got {address!r}")
+    try:
+        return Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address!r} within {timeout_s:g} s: "
+                           f"{type(exc).__name__}: {exc}") from None
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: Any = None, workers: int | None = None, *,
+                timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Any]:
+    """A :class:`distributed.Client` for the duration of a ``with`` block.
+
+    Parameters
+    ----------
+    scheduler : None, str or distributed.Client
+        None: an embedded local cluster of worker processes (closed on exit); an address
+        string: that cluster (the client is closed on exit, the cluster is not); a Client:
+        used as is and left open.
+    workers : int, optional
+        Worker processes of the local cluster (default: the usable cores).  Refused with
+        an address or a client, whose cluster has its own workers.
+    timeout_s : float
+        Seconds to wait for a scheduler at an address.
+
+    Raises
+    ------
+    ClusterError
+        The address cannot be reached in time, ``workers`` is out of range or given
+        with a remote cluster.
+    """
+    if scheduler is not None and workers is not None:
+        raise ClusterError("workers sizes the local cluster only; a scheduler address or client has its own workers")
+    if scheduler is not None and not isinstance(scheduler, str):
+        yield scheduler
+        return
+    if isinstance(scheduler, str):
+        client = _connect(scheduler, timeout_s)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = local_workers(workers)
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    client = Client(cluster, set_as_default=False)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def task_seed(seed: int, key: str) -> int:
+    """A 63-bit seed for the task ``key`` of a run seeded with ``seed``.
+
+    SHA-256 of the two (not Python's ``hash``, which is salted per process), so the same
+    key gets the same seed in every process, on every machine, in every order.
+    """
+    digest = hashlib.sha256(f"{int(seed)}\x00{key}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+def describe(client: Any) -> str:
+    """One line naming the cluster a client talks to and its worker count."""
+    try:
+        n = len(client.scheduler_info(n_workers=-1).get("workers", {}))
+    except TypeError:  # older distributed: no n_workers keyword
+        n = len(client.scheduler_info().get("workers", {}))
+    return f"Dask scheduler {client.scheduler.address} with {n} worker(s)"
+
+
+__all__ = ["ClusterError", "dask_client", "local_workers", "task_seed", "describe", "MAX_LOCAL_WORKERS",
+           "CONNECT_TIMEOUT_S"]
