@@ -142,17 +142,11 @@ class Table(BRDF):
             ``dtype`` is not float32 or float64.
         """
         dtype = value_dtype(dtype)
-        for name, folds in (("reciprocal", param.reciprocal), ("isotropic", param.isotropic)):
-            if folds and not getattr(brdf, f"is_{name}", False) and name not in assume:
-                raise GridError(f"{param.kind} folds by {name} symmetry, which {brdf!r:.80} does not declare "
-                                f"(measured data never declare reciprocity); use tables.layout_for(brdf) "
-                                f"or pass assume=({name!r},)")
-        wi, wo = param.directions(param.node_coords())
-        values = brdf.eval(wi, wo)
-        mask = (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)
+        check_folds(brdf, param, assume)
+        values, mask = node_values(brdf, *param.directions(param.node_coords()))
         kw.setdefault("wavelengths_nm", getattr(brdf, "wavelengths_nm", None))
         kw.setdefault("provenance", {"source": repr(brdf)})
-        return cls(param, np.where(mask[..., None], values, 0.0), mask, dtype=dtype, **kw)
+        return cls(param, values, mask, dtype=dtype, **kw)
 
     def _check_mask(self, mask) -> NDArray[np.bool_]:
         shape = self.param.shape
@@ -326,6 +320,36 @@ class Table(BRDF):
         z = sqrt(1 - x² - y²); pixels outside the unit disk are 0.  Shape (size, size, C).
         """
         return hemisphere_image(self, wi, size)
+
+
+def node_values(brdf: BRDF, wi: NDArray, wo: NDArray) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """A table's values at nodes of directions ``wi``, ``wo`` (..., 3), and their mask.
+
+    Returns
+    -------
+    values : ndarray, shape (..., C)
+        ``brdf.eval`` (float64, 1/sr), 0 where the node is below the horizon.
+    mask : ndarray of bool, shape (...)
+        True where both directions are above the horizon.
+    """
+    mask = (wi[..., 2] > 0.0) & (wo[..., 2] > 0.0)
+    return np.where(mask[..., None], brdf.eval(wi, wo), 0.0), mask
+
+
+def check_folds(brdf: object, param: Parameterization, assume: tuple[str, ...] = ()) -> None:
+    """Refuse a layout that folds a symmetry (reciprocity, isotropy) ``brdf`` does not declare.
+
+    Raises
+    ------
+    GridError
+        ``param`` folds by a symmetry that is neither declared (``brdf.is_reciprocal``,
+        ``brdf.is_isotropic``) nor named in ``assume``.
+    """
+    for name, folds in (("reciprocal", param.reciprocal), ("isotropic", param.isotropic)):
+        if folds and not getattr(brdf, f"is_{name}", False) and name not in assume:
+            raise GridError(f"{param.kind} folds by {name} symmetry, which {brdf!r:.80} does not declare "
+                            f"(measured data never declare reciprocity); use tables.layout_for(brdf) "
+                            f"or pass assume=({name!r},)")
 
 
 def directional_albedo(brdf: BRDF, wi: ArrayLike, n_theta: int = 48, n_phi: int = 96) -> NDArray[np.float64]:

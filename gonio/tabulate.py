@@ -1,0 +1,261 @@
+"""``gonio tabulate``: a table of any sample, any size, evaluated chunk by chunk as Dask tasks.
+
+A sample (analytic, measured, or a Monte Carlo ground truth such as ``microsurface``) is
+evaluated at the nodes of a grid layout, one storage chunk per task
+(:func:`tables.h5build.grid_chunks`: one axis-0 slab, split along axis 1 at 4 MiB), on a
+Dask cluster (:func:`gonio.cluster.dask_client`: embedded local cluster by default, a
+scheduler address for a real one).  Only this process writes: finished chunks stream into
+:class:`tables.h5build.GridBuild`, at most ``window`` chunks in flight, so the writer's
+memory stays a few chunks whatever the table's size.  A killed run resumes from the chunks
+it wrote; a worker that dies mid-task has its task rerun by Dask.
+
+Every chunk is a pure function of the sample spec and its slices, so the table is the same,
+bit for bit, as :meth:`tables.Table.from_brdf` and as any other run, whatever the number of
+workers and the order in which they finish.  Layouts and the node counts a resolution
+gives (θ axes over [0°, 90°], φ axes over their period, cells of ``resolution`` degrees;
+θh on MERL's square-root warp):
+
+==============  ======================================  ==============================
+layout          axes                                    nodes at 1°
+==============  ======================================  ==============================
+``spherical4``  θi, φi, θo, φo                          90 × 360 × 90 × 360
+``halfdiff4``   θh, φh, θd, φd                          90 × 360 × 90 × 360
+``halfdiff3u``  θh, θd, φd over [0, 2π) (isotropic)     90 × 90 × 360
+``halfdiff3``   θh, θd, φd over [0, π) (MERL; reciprocal)  90 × 90 × 180
+==============  ======================================  ==============================
+
+Layouts that fold a symmetry take only a sample that declares it (measured data never
+declare reciprocity), as :meth:`tables.Table.from_brdf`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gonio.errors import UsageError
+from tables.param import Parameterization, halfdiff3, halfdiff3u, halfdiff4, spherical4
+
+LAYOUTS: dict[str, Callable[[int], Parameterization]] = {
+    "spherical4": lambda n: spherical4(n, 4 * n, n, 4 * n),
+    "halfdiff4": lambda n: halfdiff4(n, 4 * n, n, 4 * n),
+    "halfdiff3u": lambda n: halfdiff3u(n, n, 4 * n),
+    "halfdiff3": lambda n: halfdiff3(n, n, 2 * n),
+}
+#: Finest and coarsest cell sizes (degrees) ``gonio tabulate`` takes.
+RESOLUTION_RANGE = (0.25, 30.0)
+
+
+class TabulateError(UsageError, ValueError):
+    """A tabulation request is malformed (layout, resolution, sample); the message names the key."""
+
+
+def layout_param(layout: str, resolution_deg: float) -> Parameterization:
+    """The grid of ``layout`` with cells of ``resolution_deg`` degrees (θ: 90°/resolution cells).
+
+    Raises
+    ------
+    TabulateError
+        Unknown layout, or a resolution outside :data:`RESOLUTION_RANGE` or not dividing 90°.
+    """
+    if layout not in LAYOUTS:
+        raise TabulateError(f"layout: must be one of {', '.join(LAYOUTS)}; got {layout!r}")
+    lo, hi = RESOLUTION_RANGE
+    r = float(resolution_deg) if isinstance(resolution_deg, (int, float)) and not isinstance(resolution_deg, bool) else math.nan
+    if not lo <= r <= hi:
+        raise TabulateError(f"resolution: must be a cell size in [{lo:g}, {hi:g}] degrees; got {resolution_deg!r}")
+    n = round(90.0 / r)
+    if abs(n * r - 90.0) > 1e-9 * 90.0:
+        raise TabulateError(f"resolution: {r:g}° must divide 90° into whole cells (e.g. 0.5, 1, 2, 3, 5)")
+    return LAYOUTS[layout](n)
+
+
+def chunk_directions(param: Parameterization, s0: slice, s1: slice) -> tuple[NDArray, NDArray]:
+    """Directions (wi, wo), shape (chunk grid + (3,)), of the nodes in axis slices ``s0``, ``s1``."""
+    nodes = [a.nodes for a in param.axes]
+    mesh = np.meshgrid(nodes[0][s0], nodes[1][s1], *nodes[2:], indexing="ij")
+    return param.directions(np.stack(mesh, axis=-1))
+
+
+_SAMPLES: dict[str, Any] = {}
+
+
+def _sample(spec_json: str) -> Any:
+    """The sample of a spec, built once per process (a worker keeps it between tasks)."""
+    if spec_json not in _SAMPLES:
+        from gonio.samples import sample_from_spec
+
+        _SAMPLES.clear()
+        _SAMPLES[spec_json] = sample_from_spec(json.loads(spec_json), where="sample")
+    return _SAMPLES[spec_json]
+
+
+def evaluate_chunk(spec_json: str, param: Parameterization, k: int, s0: slice, s1: slice,
+                   dtype: str) -> tuple[int, NDArray, NDArray]:
+    """One task: chunk ``k`` of the table, ``(k, values (chunk + (C,)) as dtype, mask)``."""
+    from tables.table import node_values
+
+    values, mask = node_values(_sample(spec_json), *chunk_directions(param, s0, s1))
+    return k, values.astype(dtype), mask
+
+
+@dataclass
+class TabulateResult:
+    """What :func:`tabulate` did: ``path``, table ``name``, ``shape`` (grid + (C,)), ``chunks``
+    in all and ``computed`` this run, ``file_bytes`` on disk, ``wall_s``, and ``cluster``."""
+
+    path: str
+    name: str
+    shape: tuple[int, ...]
+    chunks: int
+    computed: int
+    file_bytes: int
+    wall_s: float
+    cluster: str
+
+
+def build_key(spec: Mapping[str, Any], layout: str, resolution_deg: float, dtype: str, name: str) -> str:
+    """Identity of a tabulation, stored in its ``.partial`` so a resume never mixes two."""
+    text = json.dumps({"sample": spec, "layout": layout, "resolution_deg": float(resolution_deg),
+                       "dtype": dtype, "name": name}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: str | os.PathLike, *,
+             name: str = "tabulated", dtype: str = "float32", filter: str = "gzip4", scheduler: Any = None,
+             workers: int | None = None, serial: bool = False, window: int | None = None,
+             progress: bool = True, assume: tuple[str, ...] = ()) -> TabulateResult:
+    """Tabulate the sample ``spec`` on ``layout`` at ``resolution_deg`` into ``out`` (HDF5).
+
+    Parameters
+    ----------
+    spec : mapping
+        A sample spec (DESIGN.md; paths absolute, as every worker resolves them).
+    layout, resolution_deg
+        See :func:`layout_param`.
+    out : path
+        The table file; written only when the table is whole (``out.partial`` meanwhile).
+    name : str
+        Table name in the file (``/tables/<name>``).
+    dtype : {"float32", "float64"}
+        Storage precision (the model is evaluated in float64 and rounded once).
+    filter : str
+        Compression (:data:`tables.h5tables.FILTERS`).
+    scheduler, workers
+        As :func:`gonio.cluster.dask_client`.
+    serial : bool
+        Evaluate in this process, without Dask (the reference the cluster run must equal).
+    window : int, optional
+        Chunks in flight at once (default 2 per worker): bounds the writer's memory.
+    progress : bool
+        A tqdm bar with ETA on stderr.
+    assume : tuple of str
+        Symmetries to fold although the sample does not declare them.
+
+    Raises
+    ------
+    TabulateError
+        Bad layout, resolution, dtype or sample; a layout that folds an undeclared symmetry.
+    gonio.cluster.ClusterError
+        The scheduler cannot be reached (nothing is written).
+    tables.errors.StoreError
+        Not enough disk, a ``.partial`` of another tabulation, a live writer.
+    """
+    from tables.errors import GridError
+    from tables.h5build import GridBuild
+    from tables.table import check_folds
+
+    start = time.perf_counter()
+    param = layout_param(layout, resolution_deg)
+    if dtype not in ("float32", "float64"):
+        raise TabulateError(f"dtype: must be float32 or float64; got {dtype!r}")
+    spec_json = json.dumps(dict(spec), sort_keys=True)
+    brdf = _checked_sample(spec_json)
+    try:
+        check_folds(brdf, param, tuple(assume))
+    except GridError as exc:
+        raise TabulateError(f"layout: {exc}") from None
+    attrs = {"wavelengths_nm": np.asarray(getattr(brdf, "wavelengths_nm", None) or [], float),
+             "provenance_json": json.dumps({"source": repr(brdf), "sample": dict(spec), "layout": layout,
+                                            "resolution_deg": float(resolution_deg)}, default=str)}
+    key = build_key(spec, layout, resolution_deg, dtype, name)
+    with _runner(serial, scheduler, workers, window) as (cluster, run):  # reach the cluster before writing
+        build = GridBuild.open(out, name, param, brdf.channels, dtype=dtype, filter=filter, attrs=attrs, key=key)
+        try:
+            todo = build.pending()
+            tasks = [(f"tabulate-{key[:16]}-{k}", (spec_json, param, k, *build.chunks[k], dtype)) for k in todo]
+            with _bar(len(build.chunks), int(build.done.sum()), progress) as bar:
+                run(tasks, lambda k, v, m: (build.write(k, v, m), bar.update()))
+            path = build.finish()
+        finally:
+            build.close()
+    return TabulateResult(os.fspath(path), name, tuple(param.shape) + (brdf.channels,), len(build.chunks),
+                          len(todo), os.path.getsize(path), time.perf_counter() - start, cluster)
+
+
+def _checked_sample(spec_json: str) -> Any:
+    from sim.errors import SpecError
+
+    try:
+        return _sample(spec_json)
+    except SpecError as exc:
+        raise TabulateError(str(exc)) from None
+
+
+def _bar(total: int, initial: int, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="chunk", desc="tabulate", disable=not enabled,
+                dynamic_ncols=True, smoothing=0.1)
+
+
+@contextlib.contextmanager
+def _runner(serial: bool, scheduler: Any, workers: int | None, window: int | None) -> Iterator[tuple[str, Callable]]:
+    """(label, run) where ``run(tasks, write)`` evaluates ``tasks`` ((key, args) of
+    :func:`evaluate_chunk`) and calls ``write(k, values, mask)`` as each result lands."""
+    if serial:
+        def run_here(tasks: list[tuple[str, tuple]], write: Callable) -> None:
+            for _, args in tasks:
+                write(*evaluate_chunk(*args))
+
+        yield "serial (this process)", run_here
+        return
+    from gonio.cluster import dask_client, describe
+
+    with dask_client(scheduler, workers) as client:
+        yield describe(client), lambda tasks, write: _stream(client, tasks, write, window)
+
+
+def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window: int | None) -> None:
+    """Submit ``tasks`` with at most ``window`` in flight (default 2 per worker), writing
+    each result as it lands.  A task's key names its tabulation and chunk, so the same
+    chunk asked twice of one cluster is computed once; Dask reruns a task whose worker died."""
+    from distributed import as_completed
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    limit = max(1, int(window) if window else 2 * n_workers)
+    queue = iter(tasks)
+
+    def submit(task: tuple[str, tuple]) -> Any:
+        key, args = task
+        return client.submit(evaluate_chunk, *args, key=key, retries=2)
+
+    flying = as_completed([submit(t) for _, t in zip(range(limit), queue)], loop=client.loop, with_results=True)
+    for _, (k, values, mask) in flying:
+        write(k, values, mask)
+        nxt = next(queue, None)
+        if nxt is not None:
+            flying.add(submit(nxt))
+
+
+__all__ = ["tabulate", "layout_param", "chunk_directions", "evaluate_chunk", "build_key", "TabulateError",
+           "TabulateResult", "LAYOUTS", "RESOLUTION_RANGE"]
