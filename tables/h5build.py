@@ -34,12 +34,13 @@ from numpy.typing import NDArray
 from tables.atomic import acquire_lock, replace, temp_name
 from tables.errors import StoreError
 from tables.h5safe import cleared_copy, guarded, read_superblock
-from tables.h5tables import FILTERS, FORMAT_NAME, FORMAT_VERSION, chunk_shape, software_version, write_param
+from tables.h5tables import (BUILD_DONE, FILTERS, FORMAT_NAME, FORMAT_VERSION, chunk_shape, is_partial,
+                             software_version, write_param)
 from tables.param import Parameterization
 from tables.precision import value_dtype
 
 PARTIAL = ".partial"
-DONE = "build_done"
+DONE = BUILD_DONE
 
 
 def grid_chunks(shape: tuple[int, ...], itemsize: int) -> list[tuple[slice, slice]]:
@@ -231,11 +232,6 @@ def _reopen(partial: str, name: str, key: str) -> h5py.File:
         f.close()
         raise
     return f
-
-
-def is_partial(group: h5py.Group) -> bool:
-    """True when ``group`` is a table whose build has not finished."""
-    return DONE in group or group.attrs.get("build_state") == "partial"
 
 
 __all__ = ["GridBuild", "grid_chunks", "is_partial", "PARTIAL"]

@@ -39,6 +39,23 @@ FORMAT_VERSION = 1
 CHUNK_BYTES = 4 << 20
 #: Tables larger than this (bytes) are opened lazily by default.
 LAZY_BYTES = 256 << 20
+#: Default byte budget of a lazily read table's slab cache.
+DEFAULT_CACHE_BYTES = 512 << 20
+
+
+#: Per-chunk "written" flags of a table still being built (:mod:`tables.h5build`).
+BUILD_DONE = "build_done"
+
+
+def is_partial(group: h5py.Group) -> bool:
+    """True when ``group`` is a table whose build (:class:`tables.h5build.GridBuild`) has not finished."""
+    return BUILD_DONE in group or group.attrs.get("build_state") == "partial"
+
+
+def _cache_budget(path: str, cache_bytes: Any) -> int:
+    if isinstance(cache_bytes, bool) or not isinstance(cache_bytes, (int, np.integer)) or cache_bytes < 0:
+        raise StoreError(path, "<open>", f"cache_bytes must be a non-negative integer; got {cache_bytes!r}")
+    return int(cache_bytes)
 
 
 def _filters() -> dict[str, dict[str, Any]]:
@@ -180,7 +197,7 @@ def _wavelengths(path: str, g: h5py.Group, channels: int) -> np.ndarray | None:
     return wl.astype(float) if wl.size else None
 
 
-def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: int = 512 << 20) -> Table:
+def read_table(f: h5py.File, name: str, lazy: bool | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES) -> Table:
     """Read and validate ``/tables/<name>`` of an open file (values keep the file's precision).
 
     ``lazy=None`` reads tables above :data:`LAZY_BYTES` lazily (the file must stay open).
@@ -199,6 +216,8 @@ def _read_table(f: h5py.File, path: str, where: str, name: str, lazy: bool | Non
     for key in ("values", "mask", "axes"):
         if key not in g:
             raise StoreError(path, f"{where}/{key}", "missing")
+    if is_partial(g):
+        raise StoreError(path, where, "an unfinished build (gonio tabulate was interrupted): run it again to resume")
     param = read_param(g)
     values, mask = g["values"], g["mask"]
     channels = _attr(path, g, "channels", int)
@@ -230,8 +249,10 @@ class TableFile(Mapping[str, Table]):
     Keep it open while lazily read tables are in use; use it as a context manager.
     """
 
-    def __init__(self, path: str | os.PathLike, lazy: bool | None = None, timeout_s: float | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, lazy: bool | None = None, timeout_s: float | None = None,
+                 cache_bytes: int = DEFAULT_CACHE_BYTES) -> None:
         self.path = os.fspath(path)
+        self._cache_bytes = _cache_budget(self.path, cache_bytes)
         if timeout_s is not None:
             probe(self.path, timeout_s)  # a file from elsewhere: bound the time HDF5 may spend on it
         self._file = open_read(self.path)  # a damaged file fails fast; a live campaign via SWMR
@@ -254,7 +275,7 @@ class TableFile(Mapping[str, Table]):
         if name not in self._names:
             raise StoreError(self.path, f"/tables/{name}", f"no such table; have {self._names}")
         if name not in self._cache:
-            self._cache[name] = read_table(self._file, name, self._lazy)
+            self._cache[name] = read_table(self._file, name, self._lazy, self._cache_bytes)
         return self._cache[name]
 
     def __iter__(self) -> Iterator[str]:
@@ -274,8 +295,14 @@ class TableFile(Mapping[str, Table]):
 
 
 def open(path: str | os.PathLike, lazy: bool | None = None,  # noqa: A001
-         timeout_s: float | None = None) -> Mapping[str, Table]:
+         timeout_s: float | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES) -> Mapping[str, Table]:
     """The tables in a file, by name.
+
+    A table larger than :data:`LAZY_BYTES` (or any with ``lazy=True``) stays in the file:
+    ``eval`` reads only the axis-0 slabs its queries fall between, keeping the most recent
+    ones in a cache of at most ``cache_bytes`` (:class:`tables.lazy.LazyGrid`; its
+    ``bytes_read`` counts what was read), and :meth:`Table.to_dask` gives the values as a
+    ``dask.array`` for whole-table work (:mod:`tables.outofcore`).
 
     ``.h5``/``.hdf5`` campaign or table files give a :class:`TableFile`; a MERL
     ``.binary`` gives ``{stem: Table}``.  Other measured formats have their own readers in
@@ -286,7 +313,7 @@ def open(path: str | os.PathLike, lazy: bool | None = None,  # noqa: A001
     p = os.fspath(path)
     ext = os.path.splitext(p)[1].lower()
     if ext in (".h5", ".hdf5"):
-        return TableFile(p, lazy, timeout_s)
+        return TableFile(p, lazy, timeout_s, cache_bytes)
     if ext == ".binary":
         from tables.formats.merl import read_merl
 

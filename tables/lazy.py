@@ -27,7 +27,8 @@ class LazyGrid:
     dataset : h5py.Dataset
         The ``values`` dataset (its file must stay open).
     cache_bytes : int
-        Upper bound of the slab cache.
+        Upper bound (bytes) of the slab cache; a budget under one slab caches nothing (each
+        query group reads its slabs anew).
     dtype : {None, float32, float64}
         Precision of the slabs returned; None: the dataset's if float32 or float64, else float64.
     """
@@ -39,7 +40,7 @@ class LazyGrid:
         self.dtype = kept_dtype(dataset.dtype) if dtype is None else value_dtype(dtype)
         self.cache_bytes = int(cache_bytes)
         self.slab_bytes = int(np.prod(self.shape[1:])) * self.dtype.itemsize
-        self.max_slabs = max(2, int(cache_bytes) // max(self.slab_bytes, 1))
+        self.max_slabs = int(cache_bytes) // max(self.slab_bytes, 1)  # 0: a budget under one slab caches none
         self._cache: OrderedDict[int, NDArray] = OrderedDict()
         self.slabs_read = 0
 
@@ -53,10 +54,29 @@ class LazyGrid:
             return self._cache[i]
         slab = np.ascontiguousarray(self.dataset[i], dtype=self.dtype)
         self.slabs_read += 1
-        self._cache[i] = slab
-        while len(self._cache) > self.max_slabs:
-            self._cache.popitem(last=False)
+        if self.max_slabs:
+            self._cache[i] = slab
+            while len(self._cache) > self.max_slabs:
+                self._cache.popitem(last=False)
         return slab
+
+    @property
+    def bytes_read(self) -> int:
+        """Bytes of values read from the file so far (as stored in memory, uncompressed)."""
+        return self.slabs_read * self.slab_bytes
+
+    @property
+    def cached_bytes(self) -> int:
+        """Bytes the slab cache holds now (never more than ``cache_bytes``)."""
+        return len(self._cache) * self.slab_bytes
+
+    def to_dask(self) -> Any:
+        """The values as a ``dask.array`` over the dataset, one block per storage chunk
+        (read under a lock: h5py is not thread-safe); nothing is read until computed."""
+        import dask.array as da
+
+        return da.from_array(self.dataset, chunks=self.dataset.chunks or "auto", lock=True, asarray=True,
+                             name=False).astype(self.dtype)
 
     def read_slabs(self, indices: Sequence[int]) -> NDArray[np.floating]:
         """Stack of the axis-0 slabs ``indices``: shape ``(len(indices),) + shape[1:]``."""

@@ -171,6 +171,17 @@ class Table(BRDF):
         """True when values are read from a file on demand."""
         return not isinstance(self.values, np.ndarray)
 
+    def to_dask(self) -> Any:
+        """The values ``grid + (C,)`` as a ``dask.array`` (storage precision): one block per
+        storage chunk for a table read lazily (:meth:`tables.lazy.LazyGrid.to_dask`), one per
+        axis-0 slab otherwise.  For whole-table work on tables larger than memory
+        (:mod:`tables.outofcore`)."""
+        if self.is_lazy:
+            return self.values.to_dask()
+        import dask.array as da
+
+        return da.from_array(self.values, chunks=(1,) + self.values.shape[1:])
+
     def with_method(self, method: str) -> "Table":
         """A table sharing this one's data but interpolating with ``method``."""
         t = Table.__new__(Table)
