@@ -114,6 +114,9 @@ class GridBuild:
             raise StoreError(out, f"/tables/{name}", f"unknown filter {filter!r}; allowed {sorted(FILTERS)}")
         shape = tuple(param.shape) + (int(channels),)
         partial = out + PARTIAL
+        folder = os.path.dirname(os.path.abspath(out))
+        if not os.path.isdir(folder):
+            raise StoreError(out, "/", f"the folder {folder} does not exist")
         acquire_lock(partial)
         try:
             if os.path.exists(partial):

@@ -52,12 +52,13 @@ class LazyGrid:
         if i in self._cache:
             self._cache.move_to_end(i)
             return self._cache[i]
-        slab = np.ascontiguousarray(self.dataset[i], dtype=self.dtype)
+        # a full cache gives its oldest slab's memory to the new one (no fresh pages to fault in)
+        slab = self._cache.popitem(last=False)[1] if self.max_slabs and len(self._cache) >= self.max_slabs \
+            else np.empty(self.shape[1:], dtype=self.dtype)
+        self.dataset.read_direct(slab, np.s_[i])
         self.slabs_read += 1
         if self.max_slabs:
             self._cache[i] = slab
-            while len(self._cache) > self.max_slabs:
-                self._cache.popitem(last=False)
         return slab
 
     @property
@@ -78,9 +79,14 @@ class LazyGrid:
         return da.from_array(self.dataset, chunks=self.dataset.chunks or "auto", lock=True, asarray=True,
                              name=False).astype(self.dtype)
 
-    def read_slabs(self, indices: Sequence[int]) -> NDArray[np.floating]:
-        """Stack of the axis-0 slabs ``indices``: shape ``(len(indices),) + shape[1:]``."""
-        return np.stack([self._slab(int(i)) for i in indices])
+    def read_slabs(self, indices: Sequence[int], out: NDArray | None = None) -> NDArray[np.floating]:
+        """Stack of the axis-0 slabs ``indices``: shape ``(len(indices),) + shape[1:]``, into
+        ``out`` when given (a reused buffer of that shape and :attr:`dtype`)."""
+        if out is None:
+            out = np.empty((len(indices),) + self.shape[1:], dtype=self.dtype)
+        for k, i in enumerate(indices):
+            out[k] = self._slab(int(i))
+        return out
 
     def read_cells(self, flat: NDArray[np.int64]) -> NDArray[np.floating]:
         """Values (n, C) at flat cell indices of the grid."""

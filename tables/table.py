@@ -224,16 +224,25 @@ class Table(BRDF):
             interpolate_flat(grid, flat, fmask, rows, method, out)
 
     def _lookup_lazy(self, rows, method, out) -> None:
-        """Group queries by their bracketing axis-0 slabs; read only those slabs."""
+        """Group queries by their bracketing axis-0 slabs; read only those slabs.
+
+        Groups come from one stable counting sort of the slab pair's key, and every group's
+        two slabs are copied into one reused buffer, so a batch costs the slabs it reads
+        plus an in-memory lookup."""
         a0 = self.param.axes[0]
         i0s, i1s, _ = locate_axis(a0, rows[:, 0])
-        pairs = np.stack([i0s, i1s], axis=1)
-        keys, inverse = np.unique(pairs, axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
-        for k, (i0, i1) in enumerate(keys):
-            sel = np.nonzero(inverse == k)[0]
-            sub_axes, sub_rows, idx = self._sub_axes(a0, int(i0), int(i1), rows[sel])
-            vals = self.values.read_slabs(idx)
+        n0 = a0.size
+        key = i0s.astype(np.int64) * n0 + i1s
+        key = key.astype(np.int16 if n0 * n0 < 2**15 else np.int64)  # small keys: numpy's radix sort
+        order = np.argsort(key, kind="stable")
+        bounds = np.flatnonzero(np.diff(key[order])) + 1
+        buffer = None
+        for sel in np.split(order, bounds):
+            i0, i1 = divmod(int(key[sel[0]]), n0)
+            sub_axes, sub_rows, idx = self._sub_axes(a0, i0, i1, rows[sel])
+            if buffer is None or buffer.shape[0] != len(idx):
+                buffer = np.empty((len(idx),) + tuple(self.values.shape[1:]), dtype=self.values.dtype)
+            vals = self.values.read_slabs(idx, out=buffer)
             sub_param_axes = (sub_axes,) + tuple(self.param.axes[1:])
             sub_out = np.empty((sel.size, self.channels))
             self._lookup_dense(vals, self.mask[idx], pack_axes(sub_param_axes), sub_rows, method, sub_out)
