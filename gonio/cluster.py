@@ -2,7 +2,7 @@
 
 :func:`dask_client` is the one way in.  With no scheduler it starts an embedded local
 cluster of worker *processes* (one thread each, so numba kernels and the mock instrument's
-ptys do not fight over the GIL), sized to the machine or to ``workers``; with an address
+ptys do not fight over the GIL, and one numba/BLAS thread: :data:`WORKER_ENV`), sized to the machine or to ``workers``; with an address
 (``tcp://host:8786``) it connects to a real cluster started with ``dask scheduler`` and
 ``dask worker ADDRESS``; with a :class:`distributed.Client` it uses that client as given.
 Nothing here schedules, pools or talks on a wire itself: Dask does (docs/scale.md).
@@ -24,6 +24,9 @@ from gonio.errors import GonioError
 
 #: Most local worker processes :func:`dask_client` starts.
 MAX_LOCAL_WORKERS = 256
+#: Environment of local worker processes: one thread each for numba and BLAS, so that N
+#: workers use N cores rather than N times all of them.
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: Seconds to wait for a scheduler at an address before giving up.
 CONNECT_TIMEOUT_S = 5.0
 
@@ -100,8 +103,8 @@ def dask_client(scheduler: Any = None, workers: int | None = None, *,
     n = local_workers(workers)
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           silence_logs=logging.ERROR, env=dict(WORKER_ENV))
     client = Client(cluster, set_as_default=False)
     try:
         yield client
