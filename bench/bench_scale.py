@@ -97,11 +97,52 @@ def inflate_all(path: str) -> float:
         return time.perf_counter() - start
 
 
+def draw_task_graph(path: str) -> None:
+    """The picture of docs/scale.md: ``gonio tabulate``'s task graph and its one writer."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    ax.set_axis_off()
+    ax.set_xlim(0, 10)
+    ax.set_ylim(0, 5)
+
+    def box(x, y, text, color):
+        ax.text(x, y, text, ha="center", va="center", fontsize=8.5,
+                bbox={"boxstyle": "round,pad=0.4", "fc": color, "ec": "0.3"})
+
+    def arrow(x0, y0, x1, y1):
+        ax.annotate("", (x1, y1), (x0, y0), arrowprops={"arrowstyle": "->", "color": "0.35"})
+
+    box(1.1, 2.5, "sample spec\n+ layout + resolution\n(client)", "#e8eef7")
+    for k, y in enumerate((4.3, 3.4, 2.5, 1.6, 0.7)):
+        label = "…" if k == 3 else f"evaluate_chunk k={k if k < 3 else 'n-1'}\n(a worker: sample built once)"
+        box(4.3, y, label, "#fdf1dc")
+        if k != 3:
+            arrow(2.2, 2.5, 3.1, y)
+            arrow(5.5, y, 6.6, 2.5)
+    box(7.6, 2.5, "as_completed\n≤ 2 tasks per worker in flight\nGridBuild.write(k)\n(client: the only writer)",
+        "#e3f3e3")
+    box(9.3, 3.6, "out.h5.partial\nvalues, mask,\nbuild_done[k]", "#f2f2f2")
+    box(9.3, 1.3, "out.h5\n(renamed when\nevery chunk is in)", "#f2f2f2")
+    arrow(8.8, 2.9, 9.1, 3.2)
+    arrow(9.3, 3.0, 9.3, 1.9)
+    ax.set_title("gonio tabulate: one task per storage chunk, one writer", fontsize=10)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--resolutions", type=float, nargs="+", default=[5.0, 3.0, 2.0])
     ap.add_argument("--keep", help="folder to keep the tables in (default: a temporary one)")
+    ap.add_argument("--picture", metavar="PNG", help="draw the task graph of docs/scale.md there and stop")
     args = ap.parse_args()
+    if args.picture:
+        draw_task_graph(args.picture)
+        return
     folder = args.keep or tempfile.mkdtemp(prefix="bench-scale-")
     os.makedirs(folder, exist_ok=True)
     print(f"tables in {folder}\n")
