@@ -22,6 +22,7 @@ layout          axes                                    nodes at 1°
 ``halfdiff4``   θh, φh, θd, φd                          90 × 360 × 90 × 360
 ``halfdiff3u``  θh, θd, φd over [0, 2π) (isotropic)     90 × 90 × 360
 ``halfdiff3``   θh, θd, φd over [0, π) (MERL; reciprocal)  90 × 90 × 180
+``warped``      θi (, φi) × unit square (RGL, VNDF-warped)  91 (× 360) × square²
 ==============  ======================================  ==============================
 
 Layouts that fold a symmetry take only a sample that declares it (measured data never
@@ -108,6 +109,28 @@ def evaluate_chunk(spec_json: str, param: Parameterization, k: int, s0: slice, s
     return k, values.astype(dtype), mask
 
 
+def evaluate_directions(spec_json: str, k: int, wi: NDArray, wo: NDArray) -> tuple[int, NDArray]:
+    """One task of a warped tabulation: ``(k, f_r)`` at directions ``wi``, ``wo`` (..., 3) (float64)."""
+    return k, _sample(spec_json).eval(wi, wo)
+
+
+def warped_grid(brdf: Any, resolution_deg: float, square: int) -> Any:
+    """The warped (RGL) grid of ``brdf``: θi every ``resolution_deg`` over [0°, 90°], one φi
+    for an isotropic sample (else every ``resolution_deg`` over [-180°, 180°)), a
+    ``square`` × ``square`` unit square, the NDF the model's own or recovered by retro-reflection."""
+    from tables.warped import WarpGrid, _ndf_for
+
+    lo, hi = RESOLUTION_RANGE
+    r = float(resolution_deg)
+    if not lo <= r <= hi:
+        raise TabulateError(f"resolution: must be a cell size in [{lo:g}, {hi:g}] degrees; got {resolution_deg!r}")
+    if isinstance(square, bool) or not isinstance(square, int) or not 4 <= square <= 256:
+        raise TabulateError(f"square: the unit square's nodes per side must be an integer in [4, 256]; got {square!r}")
+    theta = np.radians(np.linspace(0.0, 90.0, round(90.0 / r) + 1))
+    phi = (0.0,) if getattr(brdf, "is_isotropic", False) else np.radians(np.arange(-180.0, 180.0, r))
+    return WarpGrid.from_ndf(_ndf_for(brdf, None, (2, 128) if len(phi) == 1 else (128, 128)), theta, phi, square)
+
+
 @dataclass
 class TabulateResult:
     """What :func:`tabulate` did: ``path``, table ``name``, ``shape`` (grid + (C,)), ``chunks``
@@ -133,7 +156,7 @@ def build_key(spec: Mapping[str, Any], layout: str, resolution_deg: float, dtype
 def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: str | os.PathLike, *,
              name: str = "tabulated", dtype: str = "float32", filter: str = "gzip4", scheduler: Any = None,
              workers: int | None = None, serial: bool = False, window: int | None = None,
-             progress: bool = True, assume: tuple[str, ...] = ()) -> TabulateResult:
+             progress: bool = True, assume: tuple[str, ...] = (), square: int = 32) -> TabulateResult:
     """Tabulate the sample ``spec`` on ``layout`` at ``resolution_deg`` into ``out`` (HDF5).
 
     Parameters
@@ -141,7 +164,11 @@ def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: s
     spec : mapping
         A sample spec (DESIGN.md; paths absolute, as every worker resolves them).
     layout, resolution_deg
-        See :func:`layout_param`.
+        See :func:`layout_param`; or ``"warped"``: the RGL adaptive parameterization
+        (:func:`warped_grid`), one task per incident direction, gathered in memory (its
+        tables are small) and written to ``/warped/<name>`` when whole.
+    square : int
+        Unit-square nodes per side of the ``warped`` layout.
     out : path
         The table file; written only when the table is whole (``out.partial`` meanwhile).
     name : str
@@ -175,6 +202,9 @@ def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: s
     from tables.table import check_folds
 
     start = time.perf_counter()
+    if layout == "warped":
+        return _tabulate_warped(spec, resolution_deg, square, os.fspath(out), name, (serial, scheduler, workers, window),
+                                progress, start)
     param = layout_param(layout, resolution_deg)
     if dtype not in ("float32", "float64"):
         raise TabulateError(f"dtype: must be float32 or float64; got {dtype!r}")
@@ -202,6 +232,35 @@ def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: s
                           len(todo), os.path.getsize(path), time.perf_counter() - start, cluster)
 
 
+def _tabulate_warped(spec: Mapping[str, Any], resolution_deg: float, square: int, out: str, name: str,
+                     where: tuple, progress: bool, start: float) -> TabulateResult:
+    """The ``warped`` layout: one task per incident direction, the table written when whole."""
+    import tables
+    from tables.warped import WarpedTable
+
+    spec_json = json.dumps(dict(spec), sort_keys=True)
+    brdf = _checked_sample(spec_json)
+    grid = warped_grid(brdf, resolution_deg, square)
+    wi, wo, _ = grid.nodes()
+    slices = [(p, t) for p in range(wi.shape[0]) for t in range(wi.shape[1])]
+    f = np.empty(wi.shape[:-1] + (brdf.channels,))
+    key = build_key(spec, f"warped-{square}", resolution_deg, "float64", name)
+    tasks = [(f"tabulate-{key[:16]}-{k}", (spec_json, k, wi[p, t], wo[p, t])) for k, (p, t) in enumerate(slices)]
+
+    def keep(k: int, values: NDArray) -> None:
+        f[slices[k]] = values
+        bar.update()
+
+    with _runner(*where) as (cluster, run), _bar(len(tasks), 0, progress) as bar:
+        run(tasks, keep, evaluate_directions)
+    table = WarpedTable.from_readings(grid, f, provenance={"source": repr(brdf), "sample": dict(spec),
+                                                          "layout": "warped", "resolution_deg": float(resolution_deg)},
+                                      wavelengths_nm=getattr(brdf, "wavelengths_nm", None))
+    tables.save(out, {name: table})
+    return TabulateResult(out, name, tuple(f.shape), len(tasks), len(tasks), os.path.getsize(out),
+                          time.perf_counter() - start, cluster)
+
+
 def _checked_sample(spec_json: str) -> Any:
     from sim.errors import SpecError
 
@@ -220,22 +279,23 @@ def _bar(total: int, initial: int, enabled: bool) -> Any:
 
 @contextlib.contextmanager
 def _runner(serial: bool, scheduler: Any, workers: int | None, window: int | None) -> Iterator[tuple[str, Callable]]:
-    """(label, run) where ``run(tasks, write)`` evaluates ``tasks`` ((key, args) of
-    :func:`evaluate_chunk`) and calls ``write(k, values, mask)`` as each result lands."""
+    """(label, run) where ``run(tasks, write, fn=evaluate_chunk)`` evaluates ``tasks``
+    ((key, args) of ``fn``) and calls ``write(*result)`` as each result lands."""
     if serial:
-        def run_here(tasks: list[tuple[str, tuple]], write: Callable) -> None:
+        def run_here(tasks: list[tuple[str, tuple]], write: Callable, fn: Callable = evaluate_chunk) -> None:
             for _, args in tasks:
-                write(*evaluate_chunk(*args))
+                write(*fn(*args))
 
         yield "serial (this process)", run_here
         return
     from gonio.cluster import dask_client, describe
 
     with dask_client(scheduler, workers) as client:
-        yield describe(client), lambda tasks, write: _stream(client, tasks, write, window)
+        yield describe(client), lambda tasks, write, fn=evaluate_chunk: _stream(client, tasks, write, window, fn)
 
 
-def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window: int | None) -> None:
+def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window: int | None,
+            fn: Callable = evaluate_chunk) -> None:
     """Submit ``tasks`` with at most ``window`` in flight (default 2 per worker), writing
     each result as it lands.  A task's key names its tabulation and chunk, so the same
     chunk asked twice of one cluster is computed once; Dask reruns a task whose worker died."""
@@ -247,15 +307,16 @@ def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window
 
     def submit(task: tuple[str, tuple]) -> Any:
         key, args = task
-        return client.submit(evaluate_chunk, *args, key=key, retries=2)
+        return client.submit(fn, *args, key=key, retries=2)
 
     flying = as_completed([submit(t) for _, t in zip(range(limit), queue)], loop=client.loop, with_results=True)
-    for _, (k, values, mask) in flying:
-        write(k, values, mask)
+    for _, result in flying:
+        write(*result)
         nxt = next(queue, None)
         if nxt is not None:
             flying.add(submit(nxt))
 
 
-__all__ = ["tabulate", "layout_param", "chunk_directions", "evaluate_chunk", "build_key", "TabulateError",
+__all__ = ["tabulate", "layout_param", "warped_grid", "chunk_directions", "evaluate_chunk", "evaluate_directions",
+           "build_key", "TabulateError",
            "TabulateResult", "LAYOUTS", "RESOLUTION_RANGE"]

@@ -16,7 +16,7 @@ import os
 from tables.errors import StoreError
 
 #: Tags of the temporary files the store writes (see :mod:`tables.store`).
-TEMP_TAGS = ("create", "table", "cleared", "recover", "exr")
+TEMP_TAGS = ("create", "table", "cleared", "recover", "exr", "save")
 
 
 def temp_name(path: str, tag: str) -> str:

@@ -321,11 +321,27 @@ def open(path: str | os.PathLike, lazy: bool | None = None,  # noqa: A001
     raise StoreError(p, "<file>", f"unknown table file extension {ext!r}; expected .h5, .hdf5 or .binary")
 
 
-def save(path: str | os.PathLike, tables: Mapping[str, Table] | Table, filter: str = "gzip4") -> None:
-    """Write one or several tables to a new HDF5 table file (no measurement log)."""
+def save(path: str | os.PathLike, tables: Mapping[str, Any] | Table, filter: str = "gzip4") -> None:
+    """Write one or several tables to a new HDF5 table file (no measurement log), atomically.
+
+    Values may be gridded :class:`Table` s, warped (:class:`tables.warped.WarpedTable`),
+    refined tables or recovered NDFs, each in its own group (docs/file-format.md).  The file
+    is written under a temporary name and renamed into place: ``path`` is the old file or
+    the whole new one, never half of it.
+    """
+    from tables.atomic import replace, temp_name
+    from tables.store import _write_group
+
+    path = os.fspath(path)
     items = {tables.name: tables} if isinstance(tables, Table) else dict(tables)
-    with h5py.File(os.fspath(path), "w", libver="latest") as f:
-        f.attrs.update({"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-                        "software_version": software_version()})
-        for name, t in items.items():
-            write_table_group(f, t, name, filter)
+    tmp = temp_name(path, "save")
+    try:
+        with h5py.File(tmp, "w", libver="latest") as f:
+            f.attrs.update({"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+                            "software_version": software_version()})
+            for name, t in items.items():
+                _write_group(f, t, name, filter, {})
+        replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

@@ -2,7 +2,10 @@
 
 Evaluates SAMPLE at every node of the layout, one storage chunk per Dask task, and writes
 the table into FILE.h5 (``/tables/<name>``, float32 unless ``--dtype float64``, chunked
-along the query pattern, compressed).  Memory on this process stays a few chunks whatever
+along the query pattern, compressed).  ``--layout warped`` tabulates the RGL adaptive
+parameterization instead (θi every DEG degrees, ``--square`` nodes per side, one task per
+incident direction) into ``/warped/<name>``; ``gonio export FILE.h5 OUT.bsdf`` writes it
+as an RGL file.  Memory on this process stays a few chunks whatever
 the table's size.  Killed, it resumes from FILE.h5.partial when run again with the same
 arguments; FILE.h5 appears only when the table is whole.
 
@@ -33,8 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tabulate", help="evaluate a sample on a grid into an HDF5 table (Dask, out of core)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sample", metavar="SAMPLE", help="preset, RGL material name, .bsdf file or TOML file with [sample]")
-    p.add_argument("--layout", required=True, choices=sorted(LAYOUTS), help="grid layout (see gonio.tabulate)")
+    p.add_argument("--layout", required=True, choices=sorted(LAYOUTS) + ["warped"],
+                   help="grid layout (see gonio.tabulate); warped: the RGL adaptive parameterization")
     p.add_argument("--resolution", type=float, default=2.0, metavar="DEG", help="cell size in degrees (default 2)")
+    p.add_argument("--square", type=int, default=32, metavar="N",
+                   help="warped layout: unit-square nodes per side (default 32)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="the table file to write")
     p.add_argument("--name", default="tabulated", help="table name in the file (default tabulated)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="storage precision")
@@ -77,9 +83,11 @@ def run(args: argparse.Namespace) -> int:
 
     result = tabulate(sample_of(args.sample), args.layout, args.resolution, args.out, name=args.name,
                       dtype=args.dtype, filter=args.filter, scheduler=args.scheduler, workers=args.workers,
-                      serial=args.serial, progress=not args.quiet, assume=tuple(args.assume))
+                      serial=args.serial, progress=not args.quiet, assume=tuple(args.assume),
+                      square=args.square)
     shape = " x ".join(str(n) for n in result.shape)
-    print(f"tabulated {shape} into {os.fspath(result.path)}:/tables/{result.name}: "
+    group = "warped" if args.layout == "warped" else "tables"
+    print(f"tabulated {shape} into {os.fspath(result.path)}:/{group}/{result.name}: "
           f"{result.computed} of {result.chunks} chunks computed this run, {result.file_bytes / 2**20:.1f} MiB "
           f"on disk, {result.wall_s:.1f} s wall on {result.cluster}")
     return 0

@@ -136,3 +136,25 @@ def test_workers_out_of_range_are_refused():
     with pytest.raises(ClusterError, match="own workers"):
         with dask_client("tcp://127.0.0.1:1", workers=2):
             pass
+
+
+def test_warped_layout_equals_warped_table_from_brdf(tmp_path, client):
+    from gonio.tabulate import warped_grid
+    from tables.h5warped import load_warped
+    from tables.warped import WarpedTable
+
+    serial = tabulate(GOLD, "warped", 15, tmp_path / "s.h5", square=8, serial=True, progress=False)
+    dist = tabulate(GOLD, "warped", 15, tmp_path / "d.h5", square=8, scheduler=client, progress=False)
+    brdf = from_spec(GOLD)
+    grid = warped_grid(brdf, 15, 8)
+    ref = WarpedTable.from_brdf(brdf, theta_i=grid.theta_i, phi_i=grid.phi_i, resolution=8)
+    for path in (serial.path, dist.path):
+        np.testing.assert_array_equal(load_warped(path).values, ref.values)
+    assert serial.shape == (1, 7, 8, 8, 3)
+
+
+@pytest.mark.parametrize("square,match", [(2, "square"), (1000, "square"), (8.5, "square")])
+def test_warped_layout_bad_square_is_refused(tmp_path, square, match):
+    with pytest.raises(TabulateError, match=match):
+        tabulate(GOLD, "warped", 15, tmp_path / "x.h5", square=square, serial=True, progress=False)
+    assert os.listdir(tmp_path) == []
