@@ -79,12 +79,15 @@ def pow_cos(one_minus_c: float, exponent: float) -> float:
     Evaluated as ``exp(exponent * log1p(-one_minus_c))`` so that exponents up to 1e7 and
     cosines within 1e-16 of 1 keep full precision; the caller computes ``one_minus_c``
     without cancellation (e.g. ``|a - b|^2 / 2`` for the cosine between unit vectors).
-    Returns 1 for ``exponent == 0`` and 0 when ``c <= 0`` (for a positive exponent).
+    Returns 0 when ``c <= 0`` for every exponent, 0 included: the lobe is max(0, c)^n,
+    whose limit as n -> 0+ is the half-space c > 0, so the lobe is continuous in n at 0
+    (0^0 would otherwise switch the other half-space on).  Returns 1 for ``exponent == 0``
+    and ``c > 0``.
     """
-    if exponent == 0.0:
-        return 1.0
     if one_minus_c >= 1.0:
         return 0.0
+    if exponent == 0.0:
+        return 1.0
     if one_minus_c <= 0.0:
         return 1.0
     return math.exp(exponent * math.log1p(-one_minus_c))

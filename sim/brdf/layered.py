@@ -11,14 +11,22 @@ medium does not scatter.  With η the coat's index relative to the outside,
               + T(θi) T(θo) f_base(ωi', ωo') exp(-τ (1/cos θi' + 1/cos θo')) / η²,
 
 where ωi', ωo' are ωi, ωo refracted into the coat (Snell's law: sin θ' = sin θ / η, same
-azimuth), T = 1 - F is the dielectric Fresnel transmittance (Born & Wolf Sec. 1.5.2), τ is
+azimuth), T(ω) = 1 - E(ω) is what the rough interface does not reflect, E its own
+directional albedo (each facet with its Fresnel factor, facets past their critical angle
+totally: :mod:`sim.brdf.coat_albedo`; T -> 1 - F, the smooth Fresnel transmittance of
+Born & Wolf Sec. 1.5.2, as α -> 0), τ is
 the coat's absorption optical depth at normal incidence (σ_a d), and 1/η² is the n² law of
 radiance across the interface (Nicodemus 1963, "Radiance", Am. J. Phys. 31: radiance over
 n² is invariant), so that a white Lambertian base under a clear coat reflects
-(1 - F(θi)) times the fraction of the base's light that escapes, never more.
+(1 - E(θi)) times the fraction of the base's light that escapes, never more: with
+cos θo dωo = η² cos θo' dωo' (the étendue across the interface) the base's share is at
+most (1 - E(ωi)) ρ_base(ωi') ≤ 1 - E(ωi), so coat and base together return at most 1 for
+every η, on both sides of 1, and every roughness.  (With the smooth 1 - F about the mean
+normal instead, a rough coat that reflects more than F, as it does past the facets'
+critical angles when η < 1, returned up to 12 % more than came in.)
 
 Unlike Weidlich and Wilkie, who refract about the facet normal of each reflection, the
-refraction and T are taken about the mean surface normal, the smooth-coat limit (exact as
+refraction is taken about the mean surface normal, the smooth-coat limit (exact as
 α -> 0).  The base then sees one pair of directions per pair (ωi, ωo), so f is exactly
 reciprocal when the base is, and it costs one base evaluation.  Light reflected back down
 at the coat's underside (including total internal reflection past the critical angle,
@@ -33,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sim.brdf.coat_albedo import transmittance
 from sim.brdf.base import BRDF, CHUNK_ROWS, broadcast_channels, channel_array, common_channels, row_chunks, scalar_param
 from sim.brdf.microfacet import Distribution, Microfacet
 from sim.errors import ParameterError
@@ -101,8 +110,11 @@ class Layered(BRDF):
         The refracted direction keeps the azimuth and has sin θ' = sin θ / η:
         (wx/η, wy/η, sqrt(wz² + (1 - 1/η²)(wx² + wy²))), which has the length of w, equals w
         for η = 1, and for η > 1 sums positive terms (no cancellation at grazing angles).
-        T is 0 at or below the horizon and past the critical angle (η < 1); those rows get the
-        normal, so the base is only ever evaluated at unit directions.
+        T = 1 - E(w), E the rough interface's own directional albedo
+        (:mod:`sim.brdf.coat_albedo`), so what the coat reflects and what it lets through
+        never exceed what came in; T is 0 at or below the horizon and past the critical angle
+        (η < 1).  Those rows get the normal, so the base is only ever evaluated at unit
+        directions.
         """
         inv_eta = 1.0 / self.eta
         sin2 = w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1]
@@ -111,8 +123,9 @@ class Layered(BRDF):
         inside = np.empty_like(w)
         inside[:, :2] = np.where(passes[:, None], w[:, :2] * inv_eta, 0.0)
         inside[:, 2] = np.sqrt(np.where(passes, cos2_in, 1.0))
-        reflectance = self.interface.evaluate(np.clip(w[:, 2], 0.0, 1.0))[:, 0]
-        return inside, np.where(passes, 1.0 - reflectance, 0.0)
+        d = self.coat.distribution
+        smooth = self.interface.evaluate(np.clip(w[:, 2], 0.0, 1.0))[:, 0]
+        return inside, np.where(passes, transmittance(w, smooth, self.eta, d.px, d.py), 0.0)
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         step = min(wi.shape[0], CHUNK_ROWS)

@@ -37,12 +37,15 @@ def test_an_index_matched_clear_coat_is_invisible():
 
 
 def test_normal_incidence_reference_value():
-    """f(n, n) = f_coat(n, n) + (1 - F0)² ρ / (π η²), F0 = ((η - 1)/(η + 1))²."""
+    """f(n, n) = f_coat(n, n) + (1 - E0)² ρ / (π η²), E0 the coat's own albedo at normal
+    incidence (sim.albedo, independent of the coat's table); E0 -> F0 for a smooth coat."""
     rho, eta = np.array([0.8, 0.5, 0.2]), 1.5
     model = Layered(Lambertian(rho), eta, 0.1)
-    coat = Microfacet(Distribution("ggx", 0.1, 0.1), Fresnel.dielectric_eta(eta)).eval(NORMAL, NORMAL)
-    f0 = ((eta - 1) / (eta + 1)) ** 2
-    np.testing.assert_allclose(model.eval(NORMAL, NORMAL), coat + (1 - f0) ** 2 * rho / (math.pi * eta**2), rtol=1e-14)
+    coat = Microfacet(Distribution("ggx", 0.1, 0.1, "smith-correlated"), Fresnel.dielectric_eta(eta))
+    e0 = albedo(coat, NORMAL[None], rtol=1e-9)[0, 0]
+    expected = coat.eval(NORMAL, NORMAL) + (1 - e0) ** 2 * rho / (math.pi * eta**2)
+    np.testing.assert_allclose(model.eval(NORMAL, NORMAL), expected, rtol=2e-5)  # the table errs low on T
+    assert e0 != pytest.approx(((eta - 1) / (eta + 1)) ** 2, rel=1e-4)  # rough: not the smooth F0
 
 
 @pytest.mark.parametrize("eta", [1.3, 1.5, 2.4])
