@@ -64,3 +64,8 @@ class StoreError(TableError):
 
 class ExportError(TableError):
     """An image export or read-back failed (names the file and the channel)."""
+
+
+class DeconvolutionError(TableError):
+    """A deconvolution was asked for with a bad argument or could not be carried out
+    (:mod:`tables.deconvolve`; the message names the argument)."""
