@@ -22,6 +22,7 @@ settings, the calibration and the output file::
     reference = "spectralon"     # | "none"; reference_fr = [...] for real hardware
     [output]
     file = "campaign.h5"         # relative to the campaign file's folder
+    deconvolve = false           # divide the beam and detector cones out (gonio.campaign.deconvolve)
 
 :func:`load_campaign` reads and checks a file and raises
 :class:`~gonio.errors.CampaignFileError` with *every* problem (``campaign.plan.n_phi_d:
@@ -38,6 +39,7 @@ from typing import Any, Mapping
 
 from gonio.errors import CampaignFileError, SceneError
 from gonio.schema import Field, Table, check
+from gonio.campaign.deconvolve import deconvolve_problem
 from gonio.campaign.refine import REFINE_KEYS
 from gonio.campaign.warped import RETRO_KEYS, WARPED_KEYS
 
@@ -135,6 +137,8 @@ SCHEMA = {
                                                  "table and from the sample, as EXR layers ('' = none)"),
         "flush_every": Field(int, default=1, lo=1, hi=100_000,
                              doc="readings per log append (and at every plan checkpoint); a kill loses fewer"),
+        "deconvolve": Field(bool, default=False, doc="divide the instrument's cones out of the table "
+                                                     "(gonio.campaign.deconvolve)"),
     }),
 }
 
@@ -315,6 +319,7 @@ def check_campaign(doc: Mapping[str, Any], path: str | pathlib.Path | None = Non
     problems += _fault_problems(faults, f"{ROOT}.instrument.mock.faults")
     if "output" in spec:
         problems += _output_problems(spec["output"], f"{ROOT}.output")
+        problems += [p for p in [deconvolve_problem(spec, f"{ROOT}.output")] if p]
         if spec.get("plan", {}).get("kind") == "scene" and spec["output"].get("param", "auto") != "auto":
             problems.append(f"{ROOT}.output.param: a scene plan measures the nodes of its own table layout; "
                             f"leave it \"auto\" and set {ROOT}.plan.shape instead")

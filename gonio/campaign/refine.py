@@ -96,6 +96,13 @@ def finish_refined(summary: Any, campaign: Any, log: Any, rows: Any, ref: Any, w
     prov = {"campaign": spec, "blind": summary.blind, "readings": summary.readings,
             "estimates": result.estimates, "round_readings": result.readings, "stopped": result.stopped}
     table.provenance.update(prov)
+    notes = []
+    if spec["output"]["deconvolve"]:
+        from gonio.campaign.deconvolve import deconvolved
+        from gonio.mockrig import mock_config
+
+        table, line = deconvolved(table, mock_config(spec["instrument"].get("mock", {})), sample)
+        notes.append(line)
     log.store.write_table(table, table.name)
     counts = table.counts()
     summary.group, summary.table = "refined", table.name
@@ -103,7 +110,7 @@ def finish_refined(summary: Any, campaign: Any, log: Any, rows: Any, ref: Any, w
     estimate = result.estimates[-1] if result.estimates else math.nan
     summary.notes = [f"refinement      {table.layout.name} tree: {counts['leaves']} leaves, depth {counts['depth']}, "
                      f"{len(result.estimates)} rounds, stopped at {result.stopped}; estimated error "
-                     f"{100 * estimate:.3f} % (target {100 * spec['plan']['target']:g} %)"]
+                     f"{100 * estimate:.3f} % (target {100 * spec['plan']['target']:g} %)"] + notes
     if sample is not None:
         wi, wo = sample_pairs(ERROR_PAIRS, seed=spec["seed"])
         summary.error = cosine_weighted_rel_rmse(sample.eval(wi, wo), table.eval(wi, wo), wi[:, 2])

@@ -115,6 +115,12 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
         return
     table = grid_readings(rows, spec["plan"], spec["output"], ref, wavelengths)
     table.provenance.update({"campaign": spec, "blind": summary.blind, "readings": summary.readings})
+    if spec["output"]["deconvolve"]:
+        from gonio.campaign.deconvolve import deconvolved
+        from gonio.mockrig import mock_config
+
+        table, line = deconvolved(table, mock_config(spec["instrument"].get("mock", {})), campaign.sample)
+        summary.notes.append(line)
     log.store.write_table(table, spec["output"]["table"])
     summary.table, summary.cells = table.name, int(np.size(table.mask))
     summary.valid_cells = int(np.count_nonzero(table.mask))
