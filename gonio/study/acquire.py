@@ -188,4 +188,21 @@ def _table(plan: Mapping[str, Any], result: Any, rows: NDArray, output: Mapping[
     return grid_readings(rows, plan, output)
 
 
-__all__ = ["Acquisition", "acquire", "ready_instrument", "CALIBRATION_REPEATS"]
+def deconvolved_acquisition(acq: Acquisition, plan: Mapping[str, Any], output: Mapping[str, Any],
+                            config: InstrumentConfig) -> tuple[Acquisition | None, float]:
+    """``acq`` with the cones of ``config`` divided out of its table
+    (:func:`tables.deconvolve.deconvolve_table`), and the wall seconds that took; None
+    (and 0) for a plan whose table is not made of its readings at its nodes
+    (:func:`gonio.campaign.deconvolve.deconvolve_problem`)."""
+    from dataclasses import replace
+
+    from gonio.campaign.deconvolve import cones, deconvolve_problem
+    from tables.deconvolve import deconvolve_table
+
+    if deconvolve_problem({"plan": plan, "output": {**output, "deconvolve": True}}, "output"):
+        return None, 0.0
+    table, report = deconvolve_table(acq.table, *cones(config))
+    return replace(acq, table=table), report.wall_s
+
+
+__all__ = ["Acquisition", "acquire", "ready_instrument", "deconvolved_acquisition", "CALIBRATION_REPEATS"]

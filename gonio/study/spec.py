@@ -11,6 +11,8 @@ A spec is a plain dict (the shape of a TOML table)::
     integration_s = [0.01, 0.1]    # detector integration time per reading (noise level)
     apertures_deg = [0.0]          # detector acceptance half-angles (0 = the instrument's 0.5°):
                                    # narrower smears less and collects less light (more noise)
+    deconvolve = [false]           # also each table with the cones divided out (true), beside the
+                                   # raw one (false): tables.deconvolve, refine and aligned grid plans
     codecs = [{ codec = "lossless" }, { codec = "lowrank", rank = 2 }]
     methods = ["nearest", "linear"]
     queries = 10000                # queries timed per point (1e6 in the full preset)
@@ -69,13 +71,15 @@ _CODECS_SMALL = [{"codec": "lossless"}, {"codec": "quantized", "mode": "log-u16"
 PRESETS: dict[str, dict[str, Any]] = {
     "small": {"resolutions": [4, 8], "plans": list(DEFAULT_PLANS), "integration_s": [0.01, 0.1],
               "codecs": _CODECS_SMALL, "methods": ["nearest", "linear"], "queries": 10_000,
-              "metric_pairs": 1 << 14, "images": False, "seed": 0, "apertures_deg": [0.0]},
+              "metric_pairs": 1 << 14, "images": False, "seed": 0, "apertures_deg": [0.0],
+              "deconvolve": [False]},
     "full": {"resolutions": [4, 8, 12, 16], "plans": list(DEFAULT_PLANS), "integration_s": [0.001, 0.1],
              "codecs": _CODECS_SMALL + [{"codec": "lowrank", "rank": 4},
                                         {"codec": "quantized", "mode": "mantissa", "bits": 6},
                                         {"codec": "factored", "nodes": [90, 32, 32, 32]}],
              "methods": ["nearest", "linear", "cubic"], "queries": 1_000_000,
-             "metric_pairs": 1 << 16, "images": True, "seed": 0, "apertures_deg": [0.0]},
+             "metric_pairs": 1 << 16, "images": True, "seed": 0, "apertures_deg": [0.0],
+             "deconvolve": [False]},
 }
 KEYS = {"sample", "out", "preset"} | set(PRESETS["small"])
 
@@ -118,6 +122,14 @@ def _floats(spec: Mapping[str, Any], key: str, lo: float, hi: float, unit: str =
         if not ok:
             _fail(f"{key}[{k}]", f"must be a number in [{lo:g}, {hi:g}] {unit}; got {v!r}")
     return [float(v) for v in values]
+
+
+def _bools(spec: Mapping[str, Any], key: str) -> list[bool]:
+    values = _list(spec, key)
+    for k, v in enumerate(values):
+        if not isinstance(v, bool):
+            _fail(f"{key}[{k}]", f"must be true or false; got {v!r}")
+    return values
 
 
 def _codecs(spec: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -193,6 +205,7 @@ def check_study(spec: Mapping[str, Any]) -> dict[str, Any]:
     full["methods"] = _choices(full, "methods", METHODS)
     full["integration_s"] = _floats(full, "integration_s", 1e-5, 100.0)
     full["apertures_deg"] = _floats(full, "apertures_deg", 0.0, 10.0, "deg")
+    full["deconvolve"] = _bools(full, "deconvolve")
     full["codecs"] = _codecs(full)
     full["queries"] = _positive_int(full, "queries", 1, 10_000_000)
     full["metric_pairs"] = _positive_int(full, "metric_pairs", 64, 1 << 22)

@@ -36,7 +36,7 @@ import numpy as np
 
 from gonio.campaign.file import checked_plan
 from gonio.errors import NDFRecoveryError, NoLobeError
-from gonio.study.acquire import Acquisition, acquire
+from gonio.study.acquire import Acquisition, acquire, deconvolved_acquisition
 from gonio.study.spec import REFINE_BUDGET, REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
 
 #: Incidences (deg) of the adaptive in-plane lines.
@@ -242,7 +242,14 @@ def acquisition_points(truth: Any, spec: Mapping[str, Any], planned: tuple, aper
             "instrument_h": acq.instrument_s / 3600.0, "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
     if progress:
         progress(f"{label}: {acq.readings} readings, {acq.instrument_s / 3600:.2f} instrument h")
-    return [{**head, **p} for p in encoded_points(truth, acq, spec)]
+    points = []
+    for deconvolve in spec.get("deconvolve", [False]):  # the table as measured, and with the cones divided out
+        got, wall = deconvolved_acquisition(acq, plan, output, config) if deconvolve else (acq, 0.0)
+        if got is None:
+            continue  # a table not made of its readings at its nodes (adaptive, warped)
+        extra = {"deconvolved": deconvolve, "deconvolve_wall_s": wall}
+        points += [{**head, **extra, **p} for p in encoded_points(truth, got, spec)]
+    return points
 
 
 def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
