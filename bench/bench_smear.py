@@ -16,8 +16,14 @@ table, this bench measures how much it costs.
    (``InstrumentConfig.ideal()``: no noise, drift, tilt or backlash, cones kept); and the
    sample's own point values at the poses the plan asks for (no instrument: the tree alone).  Each table's error is against the sample's
    own eval at 65,536 pairs drawn apart from the tree.
+3. **The smear divided out.** The default instrument's tree deconvolved by its own cones
+   (:func:`tables.deconvolve.deconvolve_table`: Van Cittert steps through the instrument's
+   cubature), with the default single step and with ``--steps`` more; ``wall s`` is the
+   deconvolution's compute time alone (the readings and the hours are the default row's).
+   As a control, the point-value tree is "deconvolved" too: no cone smeared it, so what
+   that changes is the fit of the representation through the forward model, not the smear.
 
-Run: ``.venv/bin/python bench/bench_smear.py [--samples colodur_napoli_4f_rgb gold] [--target 0.015]``.
+Run: ``.venv/bin/python bench/bench_smear.py [--samples colodur_napoli_4f_rgb gold] [--target 0.015] [--steps 1 3]``.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from gonio.campaign.file import checked_plan
 from gonio.study.acquire import acquire
 from sim.instrument import InstrumentConfig
 from sim.instrument.cubature import cone_average
+from tables.deconvolve import deconvolve_table
 from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 
 DEG = math.pi / 180.0
@@ -67,14 +74,30 @@ def point_values(truth: Any, plan: dict, pairs: tuple[np.ndarray, np.ndarray]) -
     wall = time.perf_counter()
     _, result = run_offline(build(plan, calibrate=False), lambda p: truth.eval(*directions(p)))
     err = cosine_weighted_rel_rmse(truth.eval(*pairs), result.table.eval(*pairs), pairs[0][:, 2])
-    return (f"{'point values (no instrument)':<32} {result.readings[-1]:>8d} {'-':>7} {100 * err:>8.2f} "
+    line = (f"{'point values (no instrument)':<32} {result.readings[-1]:>8d} {'-':>7} {100 * err:>8.2f} "
             f"{time.perf_counter() - wall:>7.1f}")
+    cfg = InstrumentConfig()  # control: "deconvolving" values that no cone smeared
+    table, rep = deconvolve_table(result.table, cfg.source.divergence, cfg.detector.aperture_half_angle)
+    err = cosine_weighted_rel_rmse(truth.eval(*pairs), table.eval(*pairs), pairs[0][:, 2])
+    return line + (f"\n{'point values, deconvolved anyway':<32} {result.readings[-1]:>8d} {'-':>7} {100 * err:>8.2f} "
+                   f"{rep.wall_s:>7.1f}")
+
+
+def deconvolved(truth: Any, got: Any, pairs: tuple[np.ndarray, np.ndarray], steps: int) -> str:
+    """The default instrument's table with its cones divided out in ``steps`` Van Cittert steps."""
+    cfg = InstrumentConfig()
+    table, rep = deconvolve_table(got.table, cfg.source.divergence, cfg.detector.aperture_half_angle,
+                                  max_iter=steps, tol=1e-9)
+    err = cosine_weighted_rel_rmse(truth.eval(*pairs), table.eval(*pairs), pairs[0][:, 2])
+    label = f"deconvolved, {steps} step{'s' if steps > 1 else ''}, corr {100 * rep.correction:.1f} %"
+    return f"{label:<32} {got.readings:>8d} {got.instrument_s / 3600:>7.3f} {100 * err:>8.2f} {rep.wall_s:>7.1f}"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", nargs="+", default=["colodur_napoli_4f_rgb", "gold"])
     ap.add_argument("--target", type=float, default=0.015, help="the refine plan's target")
+    ap.add_argument("--steps", type=int, nargs="*", default=[1, 3], help="Van Cittert steps of the deconvolved rows")
     args = ap.parse_args(argv)
     pairs = sample_pairs(1 << 16, seed=7)
     plan = checked_plan({"kind": "refine", "layout": "iso3", "target": args.target, "safety": 1.0})
@@ -85,12 +108,15 @@ def main(argv: list[str] | None = None) -> int:
               + ", ".join(f"cones x{s:g} {100 * smear(truth, pairs, s):.3f} %" for s in (1.0, 0.5, 0.25)))
         print(f"refine iso3, target {100 * args.target:g} %\n{'instrument':<32} {'readings':>8} {'hours':>7} "
               f"{'error %':>8} {'wall s':>7}")
-        for label, cfg, t_int in instruments():
+        for k, (label, cfg, t_int) in enumerate(instruments()):
             wall = time.perf_counter()
             got = acquire(truth, plan, OUTPUT, t_int, seed=1, config=cfg)
             err = cosine_weighted_rel_rmse(f, got.table.eval(*pairs), pairs[0][:, 2])
             print(f"{label:<32} {got.readings:>8d} {got.instrument_s / 3600:>7.3f} {100 * err:>8.2f} "
                   f"{time.perf_counter() - wall:>7.1f}", flush=True)
+            if k == 0:
+                for steps in args.steps:
+                    print(deconvolved(truth, got, pairs, steps), flush=True)
         print(point_values(truth, plan, pairs), flush=True)
     return 0
 
