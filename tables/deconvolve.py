@@ -69,7 +69,8 @@ class Deconvolution:
     Attributes
     ----------
     values : ndarray, (N, C)
-        The corrected node values (1/sr), finite and >= 0.
+        The corrected node values (1/sr), finite, and >= 0 once a step is taken (with no
+        step, the readings as given).
     iterations : int
         Steps taken (0 for zero cones or ``max_iter = 0``).
     steps : tuple of float
@@ -133,8 +134,8 @@ def _arrays(wi: ArrayLike, wo: ArrayLike, measured: ArrayLike, sigma: ArrayLike 
         raise DeconvolutionError("wi and wo must be finite unit vectors")
     if m.ndim != 2 or m.shape[0] != wi.shape[0] or m.shape[1] < 1:
         raise DeconvolutionError(f"measured must be (N, C) = ({wi.shape[0]}, C >= 1); got {m.shape}")
-    if not np.all(np.isfinite(m)) or np.any(m < 0.0):
-        raise DeconvolutionError("measured must be finite and >= 0 (1/sr) at every node")
+    if not np.all(np.isfinite(m)):
+        raise DeconvolutionError("measured must be finite (1/sr) at every node")
     if sigma is None:
         return wi, wo, m, None
     s = np.asarray(sigma, dtype=np.float64)
@@ -153,7 +154,8 @@ def deconvolve(wi: ArrayLike, wo: ArrayLike, measured: ArrayLike, rebuild: Calla
     wi, wo : array_like, (N, 3)
         Each node's pose as sample-frame unit vectors (toward the light, the detector).
     measured : array_like, (N, C)
-        The readings m at the nodes (1/sr, cone averages), finite and >= 0.
+        The readings m at the nodes (1/sr, cone averages), finite (noise may make a few
+        slightly negative; every step's values are >= 0).
     rebuild : callable
         ``rebuild(v)`` with ``v`` (N, C) returns a BRDF (``eval(wi, wo) -> (M, C)``): the
         table that interpolates node values ``v``.

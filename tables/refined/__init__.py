@@ -11,6 +11,8 @@ This room holds:
 * :mod:`tables.refined.error`: the a posteriori estimate of its interpolation error and the
   choice of the cells to split next;
 * :mod:`tables.refined.store`: ``/refined/<name>`` in HDF5, written and read with validation;
+* :mod:`tables.refined.fill`: the rules that made the filled nodes, replayed when the
+  measured values change (:mod:`tables.deconvolve`);
 * :mod:`tables.refined._kernels`: the numba descent and multilinear interpolation.
 
 It imports :mod:`tables` (errors, the HDF5 helpers) and numpy/numba only.

@@ -162,7 +162,7 @@ def test_refill_reproduces_the_filled_values_the_tree_was_made_with():
     ({"beam": -1e-3}, "beam"), ({"aperture": float("nan")}, "aperture"), ({"beam": 1.0}, "beam"),
     ({"omega": 2.0}, "omega"), ({"omega": 0.0}, "omega"), ({"max_iter": 1.5}, "max_iter"),
     ({"max_iter": -1}, "max_iter"), ({"max_iter": True}, "max_iter"), ({"tol": 0.0}, "tol"),
-    ({"cubature_rtol": 0.5}, "cubature_rtol"), ({"measured": -np.ones((4, 1))}, "measured"),
+    ({"cubature_rtol": 0.5}, "cubature_rtol"), ({"measured": np.full((4, 1), np.inf)}, "measured"),
     ({"measured": np.ones((3, 1))}, "measured"), ({"measured": np.full((4, 1), np.nan)}, "measured"),
     ({"sigma": np.ones((4, 2))}, "sigma"), ({"sigma": -np.ones((4, 1))}, "sigma"), ({"rebuild": 3}, "rebuild"),
     ({"wo": np.ones((4, 2))}, "wo"),
@@ -185,3 +185,12 @@ def test_a_table_of_another_kind_or_an_unknown_option_is_refused(narrow):
     with pytest.raises(DeconvolutionError, match="pending nodes"):
         deconvolve_table(empty, 0.01, 0.01)
     assert issubclass(DeconvolutionError, ValueError)
+
+
+def test_noisy_readings_below_zero_come_out_non_negative(narrow):
+    _, raw, _, up = narrow
+    noisy = raw.values.copy()
+    noisy[up] -= 0.02  # dark-subtracted noise takes the dim nodes below 0
+    assert np.any(noisy[up] < 0.0)
+    out, _ = deconvolve_table(Table(raw.param, noisy, raw.mask, dtype=np.float64), BEAM, APERTURE)
+    assert np.all(out.values[up] >= 0.0) and np.all(np.isfinite(out.values))
