@@ -18,8 +18,8 @@ Spectra*, 2nd ed., Academic Press, 1997, Ch. 4 (a BRDF is never negative):
 
     v_0 = m,    v_{k+1} = max(0, v_k + ω (m − A(v_k))).
 
-A converges for 0 < ω < 2 where A's eigenvalues lie in (0, 1] (an average with
-non-negative weights).  Each step's size is measured against the readings' own noise (σ
+The iteration converges for 0 < ω < 2 where A's eigenvalues lie in (0, 1] (an average
+with non-negative weights).  Each step's size is measured against the readings' own noise (σ
 per node where the table carries uncertainties), else against ``tol`` times the readings'
 RMS per channel; the iteration stops when a step is below that scale (``"noise"`` /
 ``"tolerance"``) or after ``max_iter`` steps (``"max_iter"``).  Zero cones are the
@@ -27,8 +27,9 @@ identity.  Van Cittert's iteration semi-converges (Jansson 1997, Ch. 3): here th
 model is the cone average of a *multilinear interpolant*, whose kinks at the nodes give it
 a smear several times the instrument's where the cells are wider than the cones, so the
 fixed point over-sharpens the nodes; on the refine trees of ``bench/bench_smear.py`` the
-first step gains the most and later ones give part of it back, hence ``max_iter = 1`` by
-default (the classic one-step correction 2m − A(m)).
+first step gains the most and later ones give part of it back (RGL paint 2.03 % -> 1.96 %
+after one step, 2.07 % after three; gold GGX α = 0.3 1.17 % -> 1.07 % -> 1.11 %), hence
+``max_iter = 1`` by default (the classic one-step correction 2m − A(m)).
 
 :func:`deconvolve` is the one code path: node directions, measured values and a callable
 that rebuilds a BRDF from node values.  :func:`deconvolve_table` applies it to a
@@ -43,7 +44,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -108,8 +109,7 @@ class Deconvolution:
 
     def describe(self) -> dict[str, Any]:
         """Everything but the values, JSON-able (for a table's provenance)."""
-        out = asdict(self)
-        out.pop("values")
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "values"}
         out["steps"] = list(self.steps)
         return out
 
