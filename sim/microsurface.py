@@ -191,7 +191,7 @@ def bin_directions(dirs: NDArray, weights: NDArray, kappa: float) -> tuple[NDArr
 
 
 @njit(parallel=True, **JIT)
-def kernel_estimate(dirs, weights, starts, grid, rays, wo, kappa, out):
+def kernel_estimate(dirs, weights, starts, grid, rays, wo, kappa, out, out_sq):
     """f_r at each row of ``wo`` (R, 3) from the exit directions and weights of one beam.
 
     f_r cos θo is the exit flux per solid angle, estimated with the von Mises-Fisher kernel
@@ -199,7 +199,9 @@ def kernel_estimate(dirs, weights, starts, grid, rays, wo, kappa, out):
     direction; the kernel integrates to 1 over the sphere, so the albedo of the estimate is
     at most the fraction of flux that left.  ``dirs``, ``weights``, ``starts`` and ``grid``
     come from :func:`bin_directions`; ``rays`` is the number of rays traced (lost ones
-    included).
+    included).  ``out_sq`` (R, C) receives the sum of the squared terms, on the same scale:
+    the estimate's variance over independent rays, so sqrt(out_sq)/out is its relative
+    standard error.
     """
     norm = kappa / (2.0 * math.pi * -math.expm1(-2.0 * kappa)) / rays
     cut = 1.0 - CUT / kappa
@@ -207,6 +209,7 @@ def kernel_estimate(dirs, weights, starts, grid, rays, wo, kappa, out):
     for r in prange(wo.shape[0]):
         for c in range(channels):
             out[r, c] = 0.0
+            out_sq[r, c] = 0.0
         if wo[r, 2] <= 0.0:
             continue
         gx = min(max(int((wo[r, 0] + 1.0) * (grid / 2.0)), 0), grid - 1)
@@ -219,6 +222,10 @@ def kernel_estimate(dirs, weights, starts, grid, rays, wo, kappa, out):
                     if x > cut:
                         value = math.exp(kappa * (x - 1.0))
                         for c in range(channels):
-                            out[r, c] += weights[k, c] * value
+                            term = weights[k, c] * value
+                            out[r, c] += term
+                            out_sq[r, c] += term * term
+        scale = norm / wo[r, 2]
         for c in range(channels):
-            out[r, c] *= norm / wo[r, 2]
+            out[r, c] *= scale
+            out_sq[r, c] *= scale * scale

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.brdf.base import BRDF, scalar_param
+from sim.brdf.beam_grid import BeamGrid
 from sim.fresnel import Fresnel
 from sim.geometry import rotate_about_normal
 from sim.microsurface import bin_directions, gaussian_heightfield, kernel_estimate, trace_beam
@@ -77,6 +78,11 @@ class Microsurface(BRDF):
         Rays traced per incidence, in [256, 2**24].
     kernel_deg : float
         Angular width (1/sqrt(κ)) of the estimate's kernel in degrees, in [0.1, 30].
+    incidence_nodes : int, optional
+        Treat the surface as isotropic and answer every query from a grid of this many
+        beams in θi (:class:`sim.brdf.beam_grid.BeamGrid`, 1° exit grid): a table whose
+        nodes all have their own wi then costs this many beams, not one per node.  The
+        sample then declares ``is_isotropic``.  Default None: one beam per distinct wi.
 
     Raises
     ------
@@ -88,7 +94,8 @@ class Microsurface(BRDF):
     conserves_energy = True
 
     def __init__(self, rms_slope: float = 0.3, correlation: float = 3.0, size: int = 512, seed: int = 0,
-                 fresnel: Fresnel | None = None, rays: int = 1 << 16, kernel_deg: float = 2.0) -> None:
+                 fresnel: Fresnel | None = None, rays: int = 1 << 16, kernel_deg: float = 2.0,
+                 incidence_nodes: int | None = None) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ParameterError(f"seed must be a non-negative integer; got {seed!r}")
         if isinstance(rays, bool) or not isinstance(rays, (int, np.integer)) or not 256 <= rays <= 1 << 24:
@@ -103,11 +110,14 @@ class Microsurface(BRDF):
         self._starts = np.random.default_rng([self.seed, 1]).uniform(0.0, float(size), (self.rays, 2))
         self._beams: OrderedDict[bytes, Beam] = OrderedDict()
         self._lock = threading.Lock()
+        self.grid = None if incidence_nodes is None else BeamGrid(self, incidence_nodes)
+        self.is_isotropic = self.grid is not None
 
     def __repr__(self) -> str:
         return (f"Microsurface(rms_slope={self.rms_slope:g}, correlation={self.correlation:g}, "
                 f"size={self.heights.shape[0]}, seed={self.seed}, fresnel={self.fresnel.label}, "
-                f"rays={self.rays}, kernel_deg={self.kernel_deg:g})")
+                f"rays={self.rays}, kernel_deg={self.kernel_deg:g}"
+                + (f", incidence_nodes={self.grid.beams})" if self.grid is not None else ")"))
 
     def beam(self, wi: NDArray) -> "Beam":
         """The traced beam from the unit direction ``wi`` (3,), cached (:data:`CACHED_BEAMS`)."""
@@ -128,6 +138,9 @@ class Microsurface(BRDF):
         return beam
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        if self.grid is not None:
+            self.grid.eval_rows(wi, wo, out)
+            return
         out[...] = 0.0
         up = (wi[:, 2] > GRAZING_COS) & (wo[:, 2] > 0.0)
         if not np.any(up):
@@ -137,8 +150,13 @@ class Microsurface(BRDF):
         by_incidence = np.flatnonzero(up)[np.argsort(which, kind="stable")]
         groups = np.split(by_incidence, np.cumsum(np.bincount(which, minlength=len(incidences)))[:-1])
         for incidence, mine in zip(incidences, groups):  # one beam per distinct incidence
-            b = self.beam(incidence)
-            values = np.empty((mine.size, self.channels))
-            kernel_estimate(b.dirs, b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo[mine]),
-                            self.kappa, values)
-            out[mine] = values
+            out[mine] = self.estimate(incidence, wo[mine])[0]
+
+    def estimate(self, wi: NDArray, wo: NDArray) -> tuple[NDArray, NDArray]:
+        """f_r (1/sr) and its standard error, both (M, C), at exit directions ``wo`` (M, 3)
+        from the beam of the one incidence ``wi`` (3,) (above :data:`GRAZING_COS`)."""
+        b = self.beam(wi)
+        values, squares = np.empty((wo.shape[0], self.channels)), np.empty((wo.shape[0], self.channels))
+        kernel_estimate(b.dirs, b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo, dtype=np.float64),
+                        self.kappa, values, squares)
+        return values, np.sqrt(squares)

@@ -183,7 +183,8 @@ def _microsurface(t: _Table) -> BRDF:
     """A ray-traced Gaussian heightfield; keys as :class:`Microsurface`'s parameters."""
     fresnel = fresnel_from_spec(t.get("fresnel"), f"{t.path}.fresnel") if "fresnel" in t.data else None
     kwargs = {key: t.get(key, default) for key, default in (
-        ("rms_slope", _MISSING), ("correlation", 3.0), ("size", 512), ("seed", 0), ("rays", 1 << 16), ("kernel_deg", 2.0))}
+        ("rms_slope", _MISSING), ("correlation", 3.0), ("size", 512), ("seed", 0), ("rays", 1 << 16), ("kernel_deg", 2.0),
+        ("incidence_nodes", None))}
     return _guard(t.path, lambda: Microsurface(fresnel=fresnel, **kwargs))
 
 
