@@ -20,7 +20,44 @@ from typing import Callable, Iterator
 # first loads its OpenMP pool, after this import.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+
+def _source_cache_dir() -> str:
+    """numba's cache folder for this exact source tree: ``~/.cache/gonio-numba/<hash>``.
+
+    numba keys a cached kernel on its own file's time stamp only, so a kernel that inlines
+    a helper from another module (every BRDF kernel inlines :func:`pow_cos` and friends)
+    kept its stale machine code after the helper changed, and returned the old values.
+    Keying the folder on a hash of every source file of the four packages makes any edit
+    or upgrade start from a fresh cache.  A user's own ``NUMBA_CACHE_DIR`` wins.
+    """
+    import hashlib
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    digest = hashlib.sha256()
+    for package in ("sim", "tables", "drivers", "gonio"):
+        for folder, dirs, files in sorted(os.walk(os.path.join(root, package))):
+            dirs.sort()
+            for name in sorted(f for f in files if f.endswith(".py")):
+                path = os.path.join(folder, name)
+                digest.update(os.path.relpath(path, root).encode())
+                with open(path, "rb") as fh:
+                    digest.update(fh.read())
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "gonio-numba", digest.hexdigest()[:16])
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    try:
+        _cache = _source_cache_dir()
+        os.makedirs(_cache, exist_ok=True)
+        os.environ["NUMBA_CACHE_DIR"] = _cache
+    except OSError:  # no writable home: numba's own __pycache__ placement
+        pass
+
 import numba  # noqa: E402
+
+if os.environ.get("NUMBA_CACHE_DIR", "") != numba.config.CACHE_DIR:  # numba was imported before us
+    numba.config.reload_config()
 import numpy as np
 from llvmlite import ir
 from numba.core import cgutils, types
