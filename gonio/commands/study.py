@@ -1,4 +1,5 @@
-"""``gonio study [SPEC.toml] --sample SAMPLE --out DIR [--small | --full]``: error against cost.
+"""``gonio study [SPEC.toml] --sample SAMPLE --out DIR [--small | --full] [--serial | --workers N |
+--scheduler ADDRESS]``: error against cost.
 
 Sweeps acquisition resolution, plan kind (full, reduced, adaptive, scene), integration time,
 codec and interpolation method for one sample and writes ``study.csv``, ``study.md``,
@@ -10,7 +11,21 @@ file, or a TOML file with a [sample] table.  SPEC.toml holds study keys (top lev
 [study] table; see gonio.study.spec); command-line options override it.  --small (the
 default preset) runs in well under 2 minutes; --full is the README study.
 
-Exit status: 0 done, 1 failure while running, 2 bad spec (the message names the key).
+Where it runs: each acquisition is one Dask task.  By default on an embedded local cluster
+of one worker process per usable core (--workers N: N processes); --scheduler ADDRESS
+(tcp://host:8786) runs on the cluster of a scheduler started with `dask scheduler`, whose
+workers (`dask worker ADDRESS`) have this package installed; --serial runs in this process,
+one acquisition after another.  The points are the same, bit for bit, whichever way it runs
+(wall-clock columns aside).  A progress bar over acquisitions shows the ETA on stderr.
+
+Resuming: every finished acquisition is appended to DIR/study.partial.jsonl as it
+finishes; run the same command again after an interruption (Ctrl-C, a kill, a lost
+cluster) and only the missing acquisitions run.  A folder holding an unfinished study of
+another spec is refused.  The log is removed once the artefacts are written.
+
+Exit status: 0 done, 1 failure while running (also: the scheduler cannot be reached),
+2 bad spec (the message names the key) or a folder holding another study, 130 interrupted
+(resumable).
 """
 
 from __future__ import annotations
@@ -31,8 +46,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     size = p.add_mutually_exclusive_group()
     size.add_argument("--small", action="store_const", const="small", dest="preset", help="the small preset (CI)")
     size.add_argument("--full", action="store_const", const="full", dest="preset", help="the full preset (README)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--serial", action="store_true", help="run in this process, one acquisition after another")
+    where.add_argument("--workers", type=_workers, metavar="N",
+                       help="worker processes of the embedded local cluster (default: the usable cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask cluster of this scheduler "
+                       "(tcp://host:8786) instead of an embedded one")
     p.set_defaults(func=run)
+
+
+def _workers(text: str) -> int:
+    from gonio.cluster import ClusterError, local_workers
+
+    try:
+        return local_workers(int(text))
+    except (ValueError, ClusterError) as exc:
+        raise argparse.ArgumentTypeError(str(exc) if isinstance(exc, ClusterError) else
+                                         f"must be an integer; got {text!r}") from None
 
 
 def _toml(path: str, what: str) -> dict[str, Any]:
@@ -64,12 +95,28 @@ def build_spec(args: argparse.Namespace) -> dict[str, Any]:
     return spec
 
 
+def where_to_run(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``client`` / ``workers`` of :func:`gonio.study.run_study` the options ask for."""
+    from gonio.cluster import local_workers
+
+    if args.serial:
+        return {}
+    if args.scheduler:
+        return {"client": args.scheduler}
+    return {"workers": local_workers(args.workers)}
+
+
 def run(args: argparse.Namespace) -> int:
     from gonio.study import run_study
     from gonio.study.plots import summary_lines
 
-    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    result = run_study(build_spec(args), progress=progress)
+    spec = build_spec(args)
+    try:
+        result = run_study(spec, progress=not args.quiet, **where_to_run(args))
+    except KeyboardInterrupt:
+        print("gonio study: interrupted; the finished acquisitions are logged in the output folder: run the "
+              "same command again to resume", file=sys.stderr)
+        return 130
     print(f"study of {result.spec['label']}: {len(result.rows)} points in {result.wall_s:.1f} s wall")
     for line in summary_lines(result.rows):
         print(f"  {line}")

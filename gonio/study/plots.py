@@ -23,6 +23,9 @@ COLUMNS = ("sample", "plan", "resolution", "integration_s", "readings", "valid_c
            "instrument_h", "motion_s", "acquire_wall_s", "codec", "method", "bytes", "encode_wall_s",
            "queries_timed", "query_wall_s", "query_s_per_1e6", "cos_rel_rmse", "log_rmse", "max_rel_error",
            "albedo_error", "image_rmse", "psnr_db", "scene_cos_rel_rmse", "pareto_time", "pareto_bytes")
+#: Columns that measure this computer's wall clock, not the study: they differ from run to run
+#: (and with the number of workers); every other column is the same, bit for bit.
+TIMING_COLUMNS = ("acquire_wall_s", "deconvolve_wall_s", "encode_wall_s", "query_wall_s", "query_s_per_1e6")
 
 
 def pareto_front(cost: ArrayLike, error: ArrayLike) -> NDArray[np.bool_]:
@@ -270,4 +273,4 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 __all__ = ["pareto_front", "mark_fronts", "write_csv", "write_markdown", "plot", "write_artefacts", "ERROR",
-           "read_csv", "cheapest", "plot_fronts", "summary_lines", "SUMMARY_TARGETS"]
+           "COLUMNS", "TIMING_COLUMNS", "read_csv", "cheapest", "plot_fronts", "summary_lines", "SUMMARY_TARGETS"]

@@ -1,7 +1,7 @@
 """``gonio study``: error against cost for every way of acquiring, storing and querying a BRDF.
 
-For one sample, :func:`run_study` sweeps acquisition resolution x plan kind x detector
-aperture x integration time (each one simulated acquisition,
+For one sample, a study sweeps acquisition resolution x plan kind x detector
+aperture x integration time (each one simulated acquisition, an :class:`AcquisitionKey`,
 :func:`gonio.study.acquire.acquire`; a narrower aperture smears less and collects less
 light, so its noise, and the integration that buys it back, show in the points), then for each
 table every codec x interpolation method (:func:`tables.codecs.encode`), plus the
@@ -21,23 +21,28 @@ uncompressed table itself (codec ``none``).  Each point records
 
 Artefacts (:mod:`gonio.study.plots`): ``study.csv``, ``study.md`` and the plots
 ``error_vs_instrument_time.png`` and ``error_vs_bytes.png`` with their Pareto fronts.
+
+This module computes points; :func:`gonio.study.runner.run_study` runs the acquisitions
+(in this process or as Dask tasks, :mod:`gonio.study.distributed`), logs each as it finishes
+(:mod:`gonio.study.log`) and writes the artefacts.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import pathlib
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
 from gonio.campaign.file import checked_plan
 from gonio.errors import NDFRecoveryError, NoLobeError
 from gonio.study.acquire import Acquisition, acquire, deconvolved_acquisition
-from gonio.study.spec import REFINE_BUDGET, REFINE_ERROR_N, StudyError, check_study, sample_label, sample_spec
+from gonio.study.spec import REFINE_BUDGET, REFINE_ERROR_N, StudyError
 
 #: Incidences (deg) of the adaptive in-plane lines.
 ADAPTIVE_THETA_I_DEG = [10.0, 30.0, 50.0, 70.0]
@@ -205,84 +210,129 @@ def own_table_points(truth: Any, table: Any, spec: Mapping[str, Any]) -> list[di
     return out
 
 
-def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> list[dict[str, Any]]:
-    """Every point of the sweep (see the module docstring), in sweep order."""
-    from tables.codecs.threads import single_threaded
+class AcquisitionKey(NamedTuple):
+    """One acquisition of the sweep: its place in sweep order and what it measures.
 
-    rows = []
-    with single_threaded():
-        for n in spec["resolutions"]:
-            for kind in spec["plans"]:
-                plan, output = campaign_plan(kind, n, bool(getattr(truth, "is_reciprocal", False)),
-                                             bool(getattr(truth, "is_isotropic", False)))
-                for aperture in spec["apertures_deg"]:
-                    for t_int in spec["integration_s"]:
-                        rows += acquisition_points(truth, spec, (kind, n, plan, output), aperture, t_int, progress)
-    return rows
-
-
-def acquisition_points(truth: Any, spec: Mapping[str, Any], planned: tuple, aperture_deg: float, t_int: float,
-                       progress: Any = None) -> list[dict[str, Any]]:
-    """The points of one acquisition: ``planned`` = (kind, n, plan, output), the detector's
-    aperture half-angle (deg; 0 = the instrument's) and the integration time (s)."""
-    from gonio.mockrig import mock_config
-
-    kind, n, plan, output = planned
-    config = mock_config({"aperture_deg": aperture_deg})
-    label = f"{kind} n={n} t={t_int:g} s" + (f" aperture {aperture_deg:g}°" if aperture_deg else "")
-    try:
-        acq = acquire(truth, plan, output, t_int, spec["seed"], config=config)
-    except (NoLobeError, NDFRecoveryError) as exc:  # a warped plan on a diffuse sample
-        if progress:
-            progress(f"{label}: skipped ({exc})")
-        return []
-    head = {"sample": spec["label"], "plan": kind, "resolution": n, "integration_s": t_int,
-            "aperture_deg": math.degrees(config.detector.aperture_half_angle), "readings": acq.readings,
-            "valid_cells": valid_nodes(acq.table), "instrument_s": acq.instrument_s,
-            "instrument_h": acq.instrument_s / 3600.0, "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
-    if progress:
-        progress(f"{label}: {acq.readings} readings, {acq.instrument_s / 3600:.2f} instrument h")
-    points = []
-    for deconvolve in spec.get("deconvolve", [False]):  # the table as measured, and with the cones divided out
-        got, wall = deconvolved_acquisition(acq, plan, output, config) if deconvolve else (acq, 0.0)
-        if got is None:
-            continue  # a table not made of its readings at its nodes (adaptive, warped)
-        extra = {"deconvolved": deconvolve, "deconvolve_wall_s": wall}
-        points += [{**head, **extra, **p} for p in encoded_points(truth, got, spec)]
-    return points
-
-
-def run_study(spec: Mapping[str, Any], progress: Any = None) -> StudyResult:
-    """Run the study ``spec`` (see :mod:`gonio.study.spec`) and write its artefacts.
-
-    Parameters
+    Attributes
     ----------
-    spec : dict
-        The study spec (validated by :func:`gonio.study.spec.check_study`).
-    progress : callable, optional
-        Called with one line of text per acquisition.
+    index : int
+        Position in sweep order (resolutions x plans x apertures x integration times).
+    plan : str
+        Plan kind (:data:`gonio.study.spec.PLAN_KINDS`).
+    resolution : int
+        Resolution n of the plan.
+    aperture_deg : float
+        Detector acceptance half-angle (deg; 0 = the instrument's).
+    integration_s : float
+        Integration time per reading (s).
+    """
+
+    index: int
+    plan: str
+    resolution: int
+    aperture_deg: float
+    integration_s: float
+
+    @property
+    def name(self) -> str:
+        """The key of this acquisition in the study log and on a Dask cluster (exact floats)."""
+        return (f"{self.index:04d}:{self.plan}:n={self.resolution}:aperture={self.aperture_deg!r}"
+                f":t={self.integration_s!r}")
+
+    @property
+    def label(self) -> str:
+        """``reduced n=4 t=0.01 s`` (and the aperture when not the instrument's): for progress lines."""
+        aperture = f" aperture {self.aperture_deg:g}°" if self.aperture_deg else ""
+        return f"{self.plan} n={self.resolution} t={self.integration_s:g} s{aperture}"
+
+
+def sweep_keys(spec: Mapping[str, Any]) -> list[AcquisitionKey]:
+    """Every acquisition of the validated ``spec``, in sweep order."""
+    combos = itertools.product(spec["resolutions"], spec["plans"], spec["apertures_deg"], spec["integration_s"])
+    return [AcquisitionKey(k, kind, n, aperture, t_int) for k, (n, kind, aperture, t_int) in enumerate(combos)]
+
+
+def build_truth(sample: Mapping[str, Any]) -> Any:
+    """The ground-truth sample of a resolved sample table (:func:`gonio.study.spec.sample_spec`).
 
     Raises
     ------
     StudyError
-        A bad spec (the message names the key).
+        A bad sample table (the message names the key).
     """
     from gonio.samples import sample_from_spec
-    from gonio.study.plots import write_artefacts
     from sim.errors import SpecError
 
-    start = time.perf_counter()
-    full = check_study(spec)
-    full["label"] = sample_label(full["sample"])
     try:
-        truth = sample_from_spec(sample_spec(full["sample"]), where="study.sample")
+        return sample_from_spec(dict(sample), where="study.sample")
     except SpecError as exc:
         raise StudyError(str(exc)) from None
-    result = StudyResult(full, study_points(truth, full, progress))
-    result.wall_s = time.perf_counter() - start
-    result.files = write_artefacts(result.rows, pathlib.Path(full["out"]), full, result.wall_s)
-    return result
 
 
-__all__ = ["StudyResult", "run_study", "study_points", "acquisition_points", "campaign_plan", "codec_label",
-           "time_queries"]
+def study_points(truth: Any, spec: Mapping[str, Any], progress: Any = None) -> list[dict[str, Any]]:
+    """Every point of the sweep (see the module docstring), in sweep order, in this process.
+
+    ``progress`` (a callable, optional) is called with one line per acquisition.
+    """
+    rows = []
+    for key in sweep_keys(spec):
+        points, line = acquisition_points(truth, spec, key)
+        if progress:
+            progress(line)
+        rows += points
+    return rows
+
+
+def acquisition_points(truth: Any, spec: Mapping[str, Any], key: AcquisitionKey) -> tuple[list[dict[str, Any]], str]:
+    """The points of one acquisition, and the progress line that says what it measured.
+
+    Depends on nothing but its arguments: every acquisition's instrument noise is seeded with
+    the spec's ``seed`` (and every metric with the same), never from a shared stream, so the
+    points are the same whatever ran before, in this process or another.  Numba and OpenBLAS
+    run on one thread (:func:`tables.codecs.threads.single_threaded`) as in every study.
+
+    Parameters
+    ----------
+    truth : BRDF
+        The ground-truth sample (:func:`build_truth`).
+    spec : dict
+        The validated spec, with ``label``.
+    key : AcquisitionKey
+        Which acquisition.
+
+    Returns
+    -------
+    rows : list of dict
+        One per table (as measured, and deconvolved when the spec asks) x codec x method
+        (none when a warped plan finds no lobe to measure).
+    line : str
+        ``reduced n=4 t=0.01 s: 44 readings, 0.01 instrument h``, or why it was skipped.
+    """
+    from gonio.mockrig import mock_config
+    from tables.codecs.threads import single_threaded
+
+    plan, output = campaign_plan(key.plan, key.resolution, bool(getattr(truth, "is_reciprocal", False)),
+                                 bool(getattr(truth, "is_isotropic", False)))
+    config = mock_config({"aperture_deg": key.aperture_deg})
+    with single_threaded():
+        try:
+            acq = acquire(truth, plan, output, key.integration_s, spec["seed"], config=config)
+        except (NoLobeError, NDFRecoveryError) as exc:  # a warped plan on a diffuse sample
+            return [], f"{key.label}: skipped ({exc})"
+        head = {"sample": spec["label"], "plan": key.plan, "resolution": key.resolution,
+                "integration_s": key.integration_s,
+                "aperture_deg": math.degrees(config.detector.aperture_half_angle), "readings": acq.readings,
+                "valid_cells": valid_nodes(acq.table), "instrument_s": acq.instrument_s,
+                "instrument_h": acq.instrument_s / 3600.0, "motion_s": acq.motion_s, "acquire_wall_s": acq.wall_s}
+        rows = []
+        for deconvolve in spec.get("deconvolve", [False]):  # the table as measured, and with the cones divided out
+            got, wall = deconvolved_acquisition(acq, plan, output, config) if deconvolve else (acq, 0.0)
+            if got is None:
+                continue  # a table not made of its readings at its nodes (adaptive, warped)
+            extra = {"deconvolved": deconvolve, "deconvolve_wall_s": wall}
+            rows += [{**head, **extra, **p} for p in encoded_points(truth, got, spec)]
+    return rows, f"{key.label}: {acq.readings} readings, {acq.instrument_s / 3600:.2f} instrument h"
+
+
+__all__ = ["StudyResult", "AcquisitionKey", "sweep_keys", "build_truth", "study_points", "acquisition_points",
+           "campaign_plan", "codec_label", "time_queries"]

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gonio.cli import main
+from gonio_study_helpers import tiny_spec
 from gonio.study import campaign_plan, run_study
 from gonio.study.plots import pareto_front
 from gonio.study.spec import PRESETS, SAMPLE_PRESETS, StudyError, check_study, sample_spec
@@ -200,9 +201,7 @@ def test_small_study_sweeps_the_refine_plan_and_summarizes_hours(small):
 
 @pytest.mark.skipif(not (RGL / "colodur_napoli_4f_rgb.bsdf").is_file(), reason="RGL data not present")
 def test_measured_rgl_paint_is_a_first_class_sample(tmp_path):
-    result = run_study({"sample": "colodur_napoli_4f_rgb", "out": str(tmp_path), "resolutions": [4],
-                        "plans": ["reduced"], "integration_s": [0.01], "codecs": [{"codec": "lossless"}],
-                        "methods": ["linear"], "queries": 1000})
+    result = run_study(tiny_spec(tmp_path, sample="colodur_napoli_4f_rgb"))
     assert [r["codec"] for r in result.rows] == ["none", "lossless"]
     assert result.rows[0]["cos_rel_rmse"] == result.rows[1]["cos_rel_rmse"] < 1.0
     assert all(p.is_file() for p in result.files.values())
@@ -233,18 +232,13 @@ def test_every_sample_preset_builds_and_evaluates(name):
 
 def test_a_warped_plan_on_a_diffuse_sample_is_skipped_and_said_so(tmp_path):
     said = []
-    result = run_study({"sample": "lambertian", "out": str(tmp_path), "resolutions": [4],
-                        "plans": ["reduced", "warped"],
-                        "integration_s": [0.01], "codecs": [{"codec": "lossless"}], "methods": ["linear"],
-                        "queries": 1000}, progress=said.append)
+    result = run_study(tiny_spec(tmp_path, sample="lambertian", plans=["reduced", "warped"]), progress=said.append)
     assert {r["plan"] for r in result.rows} == {"reduced"}
     assert any(line.startswith("warped n=4") and "skipped" in line and "no usable lobe" in line for line in said)
 
 
 def test_the_detector_aperture_is_swept_and_named_in_every_point(tmp_path):
-    result = run_study({"sample": "gold-ggx", "out": str(tmp_path), "resolutions": [4], "plans": ["reduced"],
-                        "integration_s": [0.01], "apertures_deg": [0.0, 0.25], "codecs": [{"codec": "lossless"}],
-                        "methods": ["linear"], "queries": 1000})
+    result = run_study(tiny_spec(tmp_path, apertures_deg=[0.0, 0.25]))
     by = {r["aperture_deg"]: r for r in result.rows if r["codec"] == "none"}
     assert sorted(by) == pytest.approx([0.25, 0.5])
     assert by[min(by)]["readings"] == by[max(by)]["readings"]  # the same plan, another instrument
