@@ -57,6 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _workers(text: str) -> int:
+    """``--workers N``: an integer in 1..MAX_LOCAL_WORKERS (else a usage error, exit status 2)."""
     from gonio.cluster import ClusterError, local_workers
 
     try:

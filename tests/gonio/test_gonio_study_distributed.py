@@ -107,7 +107,8 @@ def test_a_folder_holding_another_study_is_refused(tmp_path, capsys):
     assert (tmp_path / LOG_NAME).read_bytes() == log and not (tmp_path / "study.csv").exists()
     assert main(["study", "--sample", "lambertian", "--out", str(tmp_path), "--serial", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert f"{tmp_path}: holds an unfinished study" in err and "label, methods, plans, queries, resolutions, sample" in err
+    assert f"{tmp_path}: holds an unfinished study" in err
+    assert "differs in codecs, label, methods, plans, queries, resolutions, sample)" in err
 
 
 def test_an_unreachable_scheduler_fails_fast_naming_it_and_writes_nothing(tmp_path, monkeypatch, capsys):
