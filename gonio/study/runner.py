@@ -85,9 +85,10 @@ def run_study(spec: Mapping[str, Any], progress: Progress = None, client: Any = 
         Run each acquisition as a Dask task on this client's cluster, or on the cluster of
         the scheduler at this address (``tcp://host:8786``).
     workers : int, optional
-        Run on an embedded local cluster of this many worker processes.  With neither
-        ``client`` nor ``workers`` the study runs in this process, one acquisition after
-        another.
+        Run on an embedded local cluster of this many worker processes (started as new
+        interpreters: a calling script needs the ``if __name__ == "__main__":`` guard, as for
+        any multiprocessing).  With neither ``client`` nor ``workers`` the study runs in this
+        process, one acquisition after another.
 
     Returns
     -------

@@ -27,10 +27,11 @@ FILES = ("study.csv", "study.md", "error_vs_instrument_time.png", "error_vs_byte
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """The small preset on the GGX gold sample, run once through the command line."""
+    """The small preset on the GGX gold sample, run once through the command line (on its default,
+    an embedded local cluster, of 2 worker processes whatever the machine's size)."""
     out = tmp_path_factory.mktemp("study")
     start = time.perf_counter()
-    status = main(["study", "--sample", "gold-ggx", "--out", str(out), "--small", "--quiet"])
+    status = main(["study", "--sample", "gold-ggx", "--out", str(out), "--small", "--quiet", "--workers", "2"])
     wall = time.perf_counter() - start
     with open(out / "study.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
