@@ -27,6 +27,12 @@ MAX_LOCAL_WORKERS = 256
 #: Environment of local worker processes: one thread each for numba and BLAS, so that N
 #: workers use N cores rather than N times all of them.
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: Variables distributed's nanny puts in its workers' environment by default that local
+#: workers go without.  ``MALLOC_TRIM_THRESHOLD_`` (64 KiB) turns off glibc's adaptive mmap
+#: threshold, so every large numpy temporary is mmapped, faulted in and unmapped again:
+#: measured, a study's acquisitions took 40 % more CPU on a worker than in one process
+#: (9.4 s against 6.7 s, 14x the mmap calls) and the same CPU without it.
+NANNY_ENV_UNSET = ("MALLOC_TRIM_THRESHOLD_",)
 #: Seconds to wait for a scheduler at an address before giving up.
 CONNECT_TIMEOUT_S = 5.0
 
@@ -101,10 +107,12 @@ def dask_client(scheduler: Any = None, workers: int | None = None, *,
             client.close()
         return
     n = local_workers(workers)
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR, env=dict(WORKER_ENV))
+    with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": None for k in NANNY_ENV_UNSET}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR, env=dict(WORKER_ENV))
     client = Client(cluster, set_as_default=False)
     try:
         yield client
@@ -133,4 +141,4 @@ def describe(client: Any) -> str:
 
 
 __all__ = ["ClusterError", "dask_client", "local_workers", "task_seed", "describe", "MAX_LOCAL_WORKERS",
-           "CONNECT_TIMEOUT_S"]
+           "NANNY_ENV_UNSET", "CONNECT_TIMEOUT_S"]
