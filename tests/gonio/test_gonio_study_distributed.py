@@ -3,8 +3,9 @@ bit, streams each acquisition to the log, resumes an interrupted study, survives
 worker; an unreachable scheduler fails fast and writes nothing.
 
 The cluster (one per module, started and torn down by a fixture) runs the tiny study of
-``gonio_study_helpers`` swept over three plans and two integration times: 6 acquisitions,
-12 points, a few tenths of a second each once a worker is warm.
+``gonio_study_helpers`` swept over three plans and two integration times, each table as
+measured and with the instrument's cones divided out: 6 acquisitions, 24 points, a few
+tenths of a second each once a worker is warm.
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ from gonio.study.log import LOG_NAME
 from gonio.study.spec import StudyError
 from gonio_study_helpers import csv_without_timing, is_acquisition_line, tiny_spec
 
-#: The sweep of these tests: 3 plans x 2 integration times.
-SWEEP = {"plans": ["reduced", "full", "scene"], "integration_s": [0.01, 0.1]}
+#: The sweep of these tests: 3 plans x 2 integration times, each table as measured and deconvolved.
+SWEEP = {"plans": ["reduced", "full", "scene"], "integration_s": [0.01, 0.1], "deconvolve": [False, True]}
 ACQUISITIONS = 6
+POINTS = ACQUISITIONS * 2 * 2  # (none, lossless) x (as measured, deconvolved)
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +76,7 @@ def test_a_study_on_two_workers_equals_the_serial_run(client, serial, tmp_path):
     lines: list[str] = []
     result = run_study(tiny_spec(tmp_path / "api", **SWEEP), progress=lines.append, client=client)
     assert csv_without_timing(tmp_path / "api" / "study.csv") == serial
-    assert len(result.rows) == len(serial) == 2 * ACQUISITIONS
+    assert len(result.rows) == len(serial) == POINTS
     assert sum(map(is_acquisition_line, lines)) == ACQUISITIONS
     assert "with 2 worker(s)" in lines[0]
 
