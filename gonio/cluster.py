@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import logging
 import os
-from typing import Any, Iterator
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 from gonio.errors import GonioError
 
@@ -121,6 +122,78 @@ def dask_client(scheduler: Any = None, workers: int | None = None, *,
         cluster.close()
 
 
+_PROCESS_CACHE: dict[str, Any] = {}
+#: Objects a process keeps for its tasks (a worker serving many runs forgets the older ones).
+MAX_CACHED = 4
+
+
+def process_cached(spec: Mapping[str, Any], build: Callable[[Mapping[str, Any]], Any]) -> Any:
+    """``build(spec)``, built once per process and kept for later tasks (keyed by the JSON of
+    ``spec``): a worker builds a sample from its spec instead of receiving it pickled."""
+    key = f"{getattr(build, '__qualname__', build)!s}:{json.dumps(spec, sort_keys=True, default=str)}"
+    if key not in _PROCESS_CACHE:
+        if len(_PROCESS_CACHE) >= MAX_CACHED:
+            _PROCESS_CACHE.clear()
+        _PROCESS_CACHE[key] = build(spec)
+    return _PROCESS_CACHE[key]
+
+
+def stream(client: Any, tasks: Iterable[tuple[str, Callable, tuple]], window: int | None = None,
+           retries: int = 0) -> Iterator[tuple[str, Any]]:
+    """Run ``tasks`` ((key, function, args) each) on ``client``; yield ``(key, result)`` as
+    each finishes, in whatever order.
+
+    Parameters
+    ----------
+    window : int, optional
+        Tasks in flight at once (None: all submitted at once).  Bounds what results can
+        pile up on the client: a writer keeps memory to ``window`` results.
+    retries : int
+        Dask reruns of a task that raised (a task whose worker died is always rerun, up to
+        distributed's ``scheduler.allowed-failures``).
+
+    Raises
+    ------
+    ClusterError
+        A task was on too many workers that died (``KilledWorker``), naming its key.
+
+    Notes
+    -----
+    Tasks still pending when the generator is closed (the caller was interrupted) are cancelled.
+    """
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    queue = iter(tasks)
+    limit = None if window is None else max(1, int(window))
+    pending: dict[Any, str] = {}
+
+    def submit(task: tuple[str, Callable, tuple]) -> Any:
+        key, fn, args = task
+        future = client.submit(fn, *args, key=key, retries=retries)
+        pending[future] = key
+        return future
+
+    first = [submit(t) for t in (queue if limit is None else (t for _, t in zip(range(limit), queue)))]
+    flying = as_completed(first, loop=client.loop)
+    try:
+        for future in flying:
+            key = pending.pop(future)
+            try:
+                result = future.result()
+            except KilledWorker as exc:
+                raise ClusterError(f"task {key}: every worker that ran it died ({exc})") from None
+            future.release()
+            if limit is not None:
+                nxt = next(queue, None)
+                if nxt is not None:
+                    flying.add(submit(nxt))
+            yield key, result
+    finally:
+        if pending:
+            client.cancel(list(pending))
+
+
 def task_seed(seed: int, key: str) -> int:
     """A 63-bit seed for the task ``key`` of a run seeded with ``seed``.
 
@@ -140,5 +213,5 @@ def describe(client: Any) -> str:
     return f"Dask scheduler {client.scheduler.address} with {n} worker(s)"
 
 
-__all__ = ["ClusterError", "dask_client", "local_workers", "task_seed", "describe", "MAX_LOCAL_WORKERS",
+__all__ = ["ClusterError", "dask_client", "stream", "process_cached", "local_workers", "task_seed", "describe", "MAX_LOCAL_WORKERS",
            "NANNY_ENV_UNSET", "CONNECT_TIMEOUT_S"]

@@ -87,17 +87,12 @@ def chunk_directions(param: Parameterization, s0: slice, s1: slice) -> tuple[NDA
     return param.directions(np.stack(mesh, axis=-1))
 
 
-_SAMPLES: dict[str, Any] = {}
-
-
 def _sample(spec_json: str) -> Any:
     """The sample of a spec, built once per process (a worker keeps it between tasks)."""
-    if spec_json not in _SAMPLES:
-        from gonio.samples import sample_from_spec
+    from gonio.cluster import process_cached
+    from gonio.samples import sample_from_spec
 
-        _SAMPLES.clear()
-        _SAMPLES[spec_json] = sample_from_spec(json.loads(spec_json), where="sample")
-    return _SAMPLES[spec_json]
+    return process_cached(json.loads(spec_json), lambda spec: sample_from_spec(spec, where="sample"))
 
 
 def evaluate_chunk(spec_json: str, param: Parameterization, k: int, s0: slice, s1: slice,
@@ -297,24 +292,15 @@ def _runner(serial: bool, scheduler: Any, workers: int | None, window: int | Non
 def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window: int | None,
             fn: Callable = evaluate_chunk) -> None:
     """Submit ``tasks`` with at most ``window`` in flight (default 2 per worker), writing
-    each result as it lands.  A task's key names its tabulation and chunk, so the same
-    chunk asked twice of one cluster is computed once; Dask reruns a task whose worker died."""
-    from distributed import as_completed
+    each result as it lands (:func:`gonio.cluster.stream`).  A task's key names its
+    tabulation and chunk, so the same chunk asked twice of one cluster is computed once;
+    Dask reruns a task whose worker died."""
+    from gonio.cluster import stream
 
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    limit = max(1, int(window) if window else 2 * n_workers)
-    queue = iter(tasks)
-
-    def submit(task: tuple[str, tuple]) -> Any:
-        key, args = task
-        return client.submit(fn, *args, key=key, retries=2)
-
-    flying = as_completed([submit(t) for _, t in zip(range(limit), queue)], loop=client.loop, with_results=True)
-    for _, result in flying:
+    limit = int(window) if window else 2 * n_workers
+    for _, result in stream(client, ((key, fn, args) for key, args in tasks), window=limit, retries=2):
         write(*result)
-        nxt = next(queue, None)
-        if nxt is not None:
-            flying.add(submit(nxt))
 
 
 __all__ = ["tabulate", "layout_param", "warped_grid", "chunk_directions", "evaluate_chunk", "evaluate_directions",

@@ -24,28 +24,16 @@ Nothing here pools, schedules or talks on a wire: Dask does.
 
 from __future__ import annotations
 
-import json
 import uuid
 from typing import Any, Iterator, Mapping, Sequence
 
-from gonio.cluster import ClusterError
+from gonio.cluster import process_cached, stream
 from gonio.study.sweep import AcquisitionKey, acquisition_points, build_truth
 
-#: Ground truths this process built for tasks, by the JSON of their sample table.
-_TRUTHS: dict[str, Any] = {}
-#: Samples a worker process keeps (a worker serving many studies forgets the older ones).
-MAX_TRUTHS = 4
-
-
 def worker_truth(sample: Mapping[str, Any]) -> Any:
-    """The ground truth of the sample table ``sample``, built once per process and kept."""
-    key = json.dumps(sample, sort_keys=True, default=str)
-    truth = _TRUTHS.get(key)
-    if truth is None:
-        if len(_TRUTHS) >= MAX_TRUTHS:
-            _TRUTHS.clear()
-        truth = _TRUTHS[key] = build_truth(sample)
-    return truth
+    """The ground truth of the sample table ``sample``, built once per process and kept
+    (:func:`gonio.cluster.process_cached`)."""
+    return process_cached(sample, build_truth)
 
 
 def acquisition_task(sample: Mapping[str, Any], spec: Mapping[str, Any],
@@ -88,24 +76,11 @@ def dask_points(client: Any, sample: Mapping[str, Any], spec: Mapping[str, Any],
     -----
     Tasks still pending when the generator is closed (the caller was interrupted) are cancelled.
     """
-    from distributed import as_completed
-    from distributed.scheduler import KilledWorker
-
     run = uuid.uuid4().hex[:12]  # this run's task names; a rerun never meets a cancelled task
-    futures = {client.submit(acquisition_task, sample, spec, key, key=f"gonio-study-{run}-{key.name}",
-                             retries=0): key for key in keys}
-    try:
-        for future in as_completed(list(futures), loop=client.loop):
-            key = futures.pop(future)
-            try:
-                rows, line = future.result()
-            except KilledWorker as exc:
-                raise ClusterError(f"acquisition {key.label}: every worker that ran it died ({exc})") from None
-            future.release()
-            yield key, rows, line
-    finally:
-        if futures:
-            client.cancel(list(futures))
+    by_name = {f"gonio-study-{run}-{key.name}": key for key in keys}
+    tasks = [(name, acquisition_task, (sample, spec, key)) for name, key in by_name.items()]
+    for name, (rows, line) in stream(client, tasks):
+        yield by_name[name], rows, line
 
 
-__all__ = ["dask_points", "acquisition_task", "worker_truth", "MAX_TRUTHS"]
+__all__ = ["dask_points", "acquisition_task", "worker_truth"]
