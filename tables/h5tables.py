@@ -236,11 +236,20 @@ def _read_table(f: h5py.File, path: str, where: str, name: str, lazy: bool | Non
     prov = json_attr(path, g, "provenance_json")
     wl = _wavelengths(path, g, channels)
     try:
-        return Table(param, data, mask[...].astype(bool), method=_attr(path, g, "method", str),
+        return Table(param, data, _mask_array(mask), method=_attr(path, g, "method", str),
                      wavelengths_nm=wl, units=_attr(path, g, "units", str),
                      provenance=prov, uncertainty=None if unc is None else unc[...], name=name)
     except GridError as exc:
         raise StoreError(path, where, str(exc)) from None
+
+
+def _mask_array(mask: h5py.Dataset) -> np.ndarray:
+    """The stored mask as bool: a 0/1 uint8 array viewed in place (no second copy, which
+    at 1° is 1 GB), anything else compared with 0."""
+    m = mask[...]
+    if m.dtype == np.uint8 and (m.size == 0 or int(m.max()) <= 1):
+        return m.view(bool)
+    return m != 0
 
 
 class TableFile(Mapping[str, Table]):
