@@ -114,7 +114,11 @@ def dask_client(scheduler: Any = None, workers: int | None = None, *,
     with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": None for k in NANNY_ENV_UNSET}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR, env=dict(WORKER_ENV))
-    client = Client(cluster, set_as_default=False)
+    try:
+        client = Client(cluster, set_as_default=False)
+    except BaseException:
+        cluster.close()
+        raise
     try:
         yield client
     finally:
@@ -123,6 +127,12 @@ def dask_client(scheduler: Any = None, workers: int | None = None, *,
 
 
 _PROCESS_CACHE: dict[str, Any] = {}
+
+
+def _plain(value: Any) -> Any:
+    """JSON for what a spec may hold besides plain values: arrays in full (``str`` would elide them)."""
+    tolist = getattr(value, "tolist", None)
+    return tolist() if callable(tolist) else repr(value)
 #: Objects a process keeps for its tasks (a worker serving many runs forgets the older ones).
 MAX_CACHED = 4
 
@@ -130,7 +140,7 @@ MAX_CACHED = 4
 def process_cached(spec: Mapping[str, Any], build: Callable[[Mapping[str, Any]], Any]) -> Any:
     """``build(spec)``, built once per process and kept for later tasks (keyed by the JSON of
     ``spec``): a worker builds a sample from its spec instead of receiving it pickled."""
-    key = f"{getattr(build, '__qualname__', build)!s}:{json.dumps(spec, sort_keys=True, default=str)}"
+    key = f"{getattr(build, '__qualname__', build)!s}:{json.dumps(spec, sort_keys=True, default=_plain)}"
     if key not in _PROCESS_CACHE:
         if len(_PROCESS_CACHE) >= MAX_CACHED:
             _PROCESS_CACHE.clear()
@@ -174,15 +184,19 @@ def stream(client: Any, tasks: Iterable[tuple[str, Callable, tuple]], window: in
         pending[future] = key
         return future
 
-    first = [submit(t) for t in (queue if limit is None else (t for _, t in zip(range(limit), queue)))]
-    flying = as_completed(first, loop=client.loop)
+    from distributed.client import FutureCancelledError
+
     try:
+        first = [submit(t) for t in (queue if limit is None else (t for _, t in zip(range(limit), queue)))]
+        flying = as_completed(first, loop=client.loop)
         for future in flying:
             key = pending.pop(future)
             try:
                 result = future.result()
             except KilledWorker as exc:
                 raise ClusterError(f"task {key}: every worker that ran it died ({exc})") from None
+            except FutureCancelledError as exc:
+                raise ClusterError(f"task {key} was cancelled on the cluster ({exc})") from None
             future.release()
             if limit is not None:
                 nxt = next(queue, None)

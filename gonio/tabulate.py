@@ -37,6 +37,7 @@ import json
 import math
 import os
 import time
+import uuid
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Mapping
 
@@ -70,6 +71,11 @@ def layout_param(layout: str, resolution_deg: float) -> Parameterization:
     """
     if layout not in LAYOUTS:
         raise TabulateError(f"layout: must be one of {', '.join(LAYOUTS)}; got {layout!r}")
+    return LAYOUTS[layout](round(90.0 / _checked_resolution(resolution_deg)))
+
+
+def _checked_resolution(resolution_deg: Any) -> float:
+    """A cell size (deg) in :data:`RESOLUTION_RANGE` that divides 90° into whole cells."""
     lo, hi = RESOLUTION_RANGE
     r = float(resolution_deg) if isinstance(resolution_deg, (int, float)) and not isinstance(resolution_deg, bool) else math.nan
     if not lo <= r <= hi:
@@ -77,7 +83,7 @@ def layout_param(layout: str, resolution_deg: float) -> Parameterization:
     n = round(90.0 / r)
     if abs(n * r - 90.0) > 1e-9 * 90.0:
         raise TabulateError(f"resolution: {r:g}° must divide 90° into whole cells (e.g. 0.5, 1, 2, 3, 5)")
-    return LAYOUTS[layout](n)
+    return r
 
 
 def chunk_directions(param: Parameterization, s0: slice, s1: slice) -> tuple[NDArray, NDArray]:
@@ -115,10 +121,7 @@ def warped_grid(brdf: Any, resolution_deg: float, square: int) -> Any:
     ``square`` × ``square`` unit square, the NDF the model's own or recovered by retro-reflection."""
     from tables.warped import WarpGrid, _ndf_for
 
-    lo, hi = RESOLUTION_RANGE
-    r = float(resolution_deg)
-    if not lo <= r <= hi:
-        raise TabulateError(f"resolution: must be a cell size in [{lo:g}, {hi:g}] degrees; got {resolution_deg!r}")
+    r = _checked_resolution(resolution_deg)
     if isinstance(square, bool) or not isinstance(square, int) or not 4 <= square <= 256:
         raise TabulateError(f"square: the unit square's nodes per side must be an integer in [4, 256]; got {square!r}")
     theta = np.radians(np.linspace(0.0, 90.0, round(90.0 / r) + 1))
@@ -141,10 +144,35 @@ class TabulateResult:
     cluster: str
 
 
+#: Sample-spec keys that name a measured file.
+FILE_KEYS = ("table", "merl", "rgl", "astm")
+
+
+def _file_stamps(spec: Any) -> list[Any]:
+    """(path, size, mtime) of every measured file the spec names, nested specs included."""
+    out: list[Any] = []
+    if isinstance(spec, Mapping):
+        for key, value in sorted(spec.items()):
+            if key in FILE_KEYS and isinstance(value, str):
+                st = os.stat(value) if os.path.exists(value) else None
+                out.append([value, st.st_size if st else None, st.st_mtime_ns if st else None])
+            else:
+                out += _file_stamps(value)
+    elif isinstance(spec, (list, tuple)):
+        for value in spec:
+            out += _file_stamps(value)
+    return out
+
+
 def build_key(spec: Mapping[str, Any], layout: str, resolution_deg: float, dtype: str, name: str) -> str:
-    """Identity of a tabulation, stored in its ``.partial`` so a resume never mixes two."""
+    """Identity of a tabulation, stored in its ``.partial`` so a resume never mixes two: the
+    spec, layout, resolution, precision and name, the source tree that evaluates it
+    (:func:`sim.numerics.source_hash`) and the size and time stamp of any measured file."""
+    from sim.numerics import source_hash
+
     text = json.dumps({"sample": spec, "layout": layout, "resolution_deg": float(resolution_deg),
-                       "dtype": dtype, "name": name}, sort_keys=True, default=str)
+                       "dtype": dtype, "name": name, "sources": source_hash(), "files": _file_stamps(spec)},
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -217,7 +245,9 @@ def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: s
         build = GridBuild.open(out, name, param, brdf.channels, dtype=dtype, filter=filter, attrs=attrs, key=key)
         try:
             todo = build.pending()
-            tasks = [(f"tabulate-{key[:16]}-{k}", (spec_json, param, k, *build.chunks[k], dtype)) for k in todo]
+            run_id = uuid.uuid4().hex[:8]  # a rerun on the same cluster never meets a cancelled task
+            tasks = [(f"tabulate-{key[:12]}-{run_id}-{k}", (spec_json, param, k, *build.chunks[k], dtype))
+                     for k in todo]
             with _bar(len(build.chunks), int(build.done.sum()), progress) as bar:
                 run(tasks, lambda k, v, m: (build.write(k, v, m), bar.update()))
             path = build.finish()
@@ -240,7 +270,9 @@ def _tabulate_warped(spec: Mapping[str, Any], resolution_deg: float, square: int
     slices = [(p, t) for p in range(wi.shape[0]) for t in range(wi.shape[1])]
     f = np.empty(wi.shape[:-1] + (brdf.channels,))
     key = build_key(spec, f"warped-{square}", resolution_deg, "float64", name)
-    tasks = [(f"tabulate-{key[:16]}-{k}", (spec_json, k, wi[p, t], wo[p, t])) for k, (p, t) in enumerate(slices)]
+    run_id = uuid.uuid4().hex[:8]
+    tasks = [(f"tabulate-{key[:12]}-{run_id}-{k}", (spec_json, k, wi[p, t], wo[p, t]))
+             for k, (p, t) in enumerate(slices)]
 
     def keep(k: int, values: NDArray) -> None:
         f[slices[k]] = values
@@ -293,11 +325,10 @@ def _stream(client: Any, tasks: list[tuple[str, tuple]], write: Callable, window
             fn: Callable = evaluate_chunk) -> None:
     """Submit ``tasks`` with at most ``window`` in flight (default 2 per worker), writing
     each result as it lands (:func:`gonio.cluster.stream`).  A task's key names its
-    tabulation and chunk, so the same chunk asked twice of one cluster is computed once;
-    Dask reruns a task whose worker died."""
+    tabulation, run and chunk; Dask reruns a task whose worker died."""
     from gonio.cluster import stream
 
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    n_workers = max(1, len(client.nthreads()))
     limit = int(window) if window else 2 * n_workers
     for _, result in stream(client, ((key, fn, args) for key, args in tasks), window=limit, retries=2):
         write(*result)

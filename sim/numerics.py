@@ -21,36 +21,68 @@ from typing import Callable, Iterator
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+#: The four packages whose sources key the compiled-kernel cache.
+PACKAGES = ("sim", "tables", "drivers", "gonio")
+_HASHES: dict[str, str] = {}
+
+
+def source_hash(root: str | None = None) -> str:
+    """SHA-256 (hex) of every ``.py`` file of :data:`PACKAGES` under ``root`` (default: this
+    checkout), names included: it changes with any edit or upgrade of the sources."""
+    import hashlib
+
+    root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if root not in _HASHES:
+        digest = hashlib.sha256()
+        for package in PACKAGES:
+            for folder, dirs, files in sorted(os.walk(os.path.join(root, package))):
+                dirs.sort()
+                for name in sorted(f for f in files if f.endswith(".py")):
+                    path = os.path.join(folder, name)
+                    digest.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as fh:
+                        digest.update(fh.read())
+        _HASHES[root] = digest.hexdigest()
+    return _HASHES[root]
+
+
 def _source_cache_dir() -> str:
     """numba's cache folder for this exact source tree: ``~/.cache/gonio-numba/<hash>``.
 
     numba keys a cached kernel on its own file's time stamp only, so a kernel that inlines
     a helper from another module (every BRDF kernel inlines :func:`pow_cos` and friends)
     kept its stale machine code after the helper changed, and returned the old values.
-    Keying the folder on a hash of every source file of the four packages makes any edit
-    or upgrade start from a fresh cache.  A user's own ``NUMBA_CACHE_DIR`` wins.
+    Keying the folder on :func:`source_hash` makes any edit or upgrade start from a fresh
+    cache.  A user's own ``NUMBA_CACHE_DIR`` wins (one this module set for a parent
+    process running another checkout does not: ``GONIO_NUMBA_CACHE_AUTO`` marks those).
     """
-    import hashlib
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    digest = hashlib.sha256()
-    for package in ("sim", "tables", "drivers", "gonio"):
-        for folder, dirs, files in sorted(os.walk(os.path.join(root, package))):
-            dirs.sort()
-            for name in sorted(f for f in files if f.endswith(".py")):
-                path = os.path.join(folder, name)
-                digest.update(os.path.relpath(path, root).encode())
-                with open(path, "rb") as fh:
-                    digest.update(fh.read())
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "gonio-numba", digest.hexdigest()[:16])
+    return os.path.join(base, "gonio-numba", source_hash()[:16])
 
 
-if "NUMBA_CACHE_DIR" not in os.environ:
+def _prune(folder: str, days: float = 14.0) -> None:
+    """Remove sibling cache folders of ``folder`` untouched for ``days`` (older source trees)."""
+    import shutil
+    import time
+
+    parent = os.path.dirname(folder)
+    for name in os.listdir(parent):
+        other = os.path.join(parent, name)
+        try:
+            if other != folder and time.time() - os.stat(other).st_mtime > days * 86400:
+                shutil.rmtree(other, ignore_errors=True)
+        except OSError:
+            pass
+
+
+if "NUMBA_CACHE_DIR" not in os.environ or os.environ.get("GONIO_NUMBA_CACHE_AUTO") == os.environ["NUMBA_CACHE_DIR"]:
     try:
         _cache = _source_cache_dir()
+        fresh = not os.path.isdir(_cache)
         os.makedirs(_cache, exist_ok=True)
-        os.environ["NUMBA_CACHE_DIR"] = _cache
+        os.environ["NUMBA_CACHE_DIR"] = os.environ["GONIO_NUMBA_CACHE_AUTO"] = _cache
+        if fresh:
+            _prune(_cache)
     except OSError:  # no writable home: numba's own __pycache__ placement
         pass
 

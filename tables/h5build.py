@@ -13,8 +13,10 @@ states on disk:
 * :meth:`GridBuild.open` on a ``.partial`` left by a killed writer clears its writer flags
   (:func:`tables.h5safe.cleared_copy`), checks that it was started for the same
   tabulation (the caller's ``key``), and reports the chunks still to do;
-* :meth:`GridBuild.finish` removes the flags and renames the file onto the output
-  (:func:`tables.atomic.replace`): the output is absent or whole, never half-written.
+* :meth:`GridBuild.finish` renames the file onto the output (:func:`tables.atomic.replace`)
+  without editing it (a table whose flags are all set is finished): the output is absent
+  or whole, never half-written, and a kill during the rename leaves a ``.partial`` that
+  the next run renames.
 
 A ``<out>.partial.lock`` refuses a second live writer.  A table is refused before
 anything is written when the disk cannot hold its uncompressed size.
@@ -34,7 +36,7 @@ from numpy.typing import NDArray
 from tables.atomic import acquire_lock, replace, temp_name
 from tables.errors import StoreError
 from tables.h5safe import cleared_copy, guarded, read_superblock
-from tables.h5tables import (BUILD_DONE, FILTERS, FORMAT_NAME, FORMAT_VERSION, chunk_shape, is_partial,
+from tables.h5tables import (BUILD_DONE, FILTERS, FORMAT_NAME, FORMAT_VERSION, chunk_shape, is_partial,  # noqa: F401
                              software_version, write_param)
 from tables.param import Parameterization
 from tables.precision import value_dtype
@@ -154,7 +156,11 @@ class GridBuild:
         self.done[k] = True
 
     def finish(self) -> str:
-        """Drop the build flags, rename ``.partial`` onto the output; returns its path.
+        """Rename the whole ``.partial`` onto the output; returns its path.
+
+        Nothing in the file is edited: a table whose every ``build_done`` flag is set *is*
+        finished (:func:`tables.h5tables.is_partial`), so a kill at any moment leaves either
+        the ``.partial`` (resumed, or renamed by the next run) or the output.
 
         Raises
         ------
@@ -165,11 +171,6 @@ class GridBuild:
             raise StoreError(self.partial, f"/tables/{self.name}",
                              f"{int((~self.done).sum())} of {self.done.size} chunks are not written yet")
         self._file.close()
-        with guarded(self.partial, f"/tables/{self.name}"), h5py.File(self.partial, "r+") as f:
-            g = f["tables"][self.name]
-            del g[DONE]
-            for k in ("build_key", "build_state"):
-                del g.attrs[k]
         replace(self.partial, self.out)
         self._unlock()
         return self.out
@@ -212,7 +213,7 @@ def _create(partial: str, name: str, param: Parameterization, shape: tuple[int, 
         attrs.setdefault("provenance_json", json.dumps({}))
         attrs.setdefault("wavelengths_nm", np.zeros(0))
         g.attrs.update({**attrs, "channels": shape[-1], "software_version": software_version(), "filter": filter,
-                        "build_key": key, "build_state": "partial"})
+                        "build_key": key})
     replace(tmp, partial)
     return h5py.File(partial, "r+", libver="latest")
 

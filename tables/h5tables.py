@@ -48,8 +48,12 @@ BUILD_DONE = "build_done"
 
 
 def is_partial(group: h5py.Group) -> bool:
-    """True when ``group`` is a table whose build (:class:`tables.h5build.GridBuild`) has not finished."""
-    return BUILD_DONE in group or group.attrs.get("build_state") == "partial"
+    """True when ``group`` is a table whose build (:class:`tables.h5build.GridBuild`) has not
+    finished: it has per-chunk flags and not all of them are set."""
+    if BUILD_DONE not in group:
+        return False
+    flags = group[BUILD_DONE]
+    return not isinstance(flags, h5py.Dataset) or flags.ndim != 1 or not bool(np.all(flags[...]))
 
 
 def _cache_budget(path: str, cache_bytes: Any) -> int:

@@ -100,7 +100,7 @@ class LazyGrid:
 
     def __getitem__(self, key) -> NDArray[np.floating]:
         if isinstance(key, (int, np.integer)):
-            return self._slab(int(key))
+            return self._slab(int(key)).copy()  # the cache recycles its slabs' memory
         return np.asarray(self.dataset[key], dtype=self.dtype)
 
     def __array__(self, dtype=None, copy=None) -> NDArray:

@@ -65,7 +65,7 @@ def coarsen(table: Table, factor: int | tuple[int, ...] = 2) -> Table:
     values = table.to_dask().astype(np.float64)
     mask = da.from_array(table.mask, chunks=values.chunks[:-1])
     blocks = dict(enumerate(fs))
-    total = da.coarsen(np.sum, values * mask[..., None], {**blocks, table.param.ndim: 1})
+    total = da.coarsen(np.sum, da.where(mask[..., None], values, 0.0), {**blocks, table.param.ndim: 1})
     count = da.coarsen(np.sum, mask.astype(np.float64), blocks)
     total, count = da.compute(total, count, scheduler="threads")
     valid = count > 0.0

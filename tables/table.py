@@ -229,6 +229,11 @@ class Table(BRDF):
         Groups come from one stable counting sort of the slab pair's key, and every group's
         two slabs are copied into one reused buffer, so a batch costs the slabs it reads
         plus an in-memory lookup."""
+        if rows.shape[0] == 0:
+            return
+        if method == "cubic":
+            raise GridError("cubic interpolation needs the whole table in memory; open it with "
+                            "tables.open(path, lazy=False) or query it with method='linear'")
         a0 = self.param.axes[0]
         i0s, i1s, _ = locate_axis(a0, rows[:, 0])
         n0 = a0.size

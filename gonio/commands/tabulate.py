@@ -43,8 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="warped layout: unit-square nodes per side (default 32)")
     p.add_argument("--out", required=True, metavar="FILE.h5", help="the table file to write")
     p.add_argument("--name", default="tabulated", help="table name in the file (default tabulated)")
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="storage precision")
-    p.add_argument("--filter", default="gzip4", help="compression: none, lzf, gzip1, gzip4, gzip9 (default gzip4)")
+    p.add_argument("--dtype", choices=("float32", "float64"), help="storage precision of a grid (default float32)")
+    p.add_argument("--filter", help="compression of a grid: none, lzf, gzip1, gzip4, gzip9 (default gzip4)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
     where.add_argument("--serial", action="store_true", help="evaluate in this process, without Dask")
@@ -79,7 +79,11 @@ def sample_of(text: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gonio.tabulate import tabulate
+    from gonio.tabulate import TabulateError, tabulate
+
+    if args.layout == "warped" and (args.dtype or args.filter):
+        raise TabulateError("--dtype and --filter apply to the grid layouts; a warped table keeps its own format")
+    args.dtype, args.filter = args.dtype or "float32", args.filter or "gzip4"
 
     result = tabulate(sample_of(args.sample), args.layout, args.resolution, args.out, name=args.name,
                       dtype=args.dtype, filter=args.filter, scheduler=args.scheduler, workers=args.workers,

@@ -97,12 +97,14 @@ class StudyLog:
         self.digest = spec_digest(spec)
         self.finished: dict[str, list[dict[str, Any]]] = {}
         self._valid_bytes = 0  # the log's bytes up to its last whole, valid line (0: no header)
+        self._read_bytes = 0  # the log's size when it was read
         self._fh: BinaryIO | None = None
         self._read(set(keys))
 
     def _read(self, keys: set[str]) -> None:
         try:
             data = self.path.read_bytes()
+            self._read_bytes = len(data)
         except FileNotFoundError:
             return
         except OSError as exc:
@@ -152,6 +154,10 @@ class StudyLog:
         except OSError:
             fh.close()
             raise StudyError(f"{self.out}: another process is writing this study ({LOG_NAME} is locked)") from None
+        if os.fstat(fh.fileno()).st_size != self._read_bytes:  # another run wrote it after we read it
+            fh.close()
+            raise StudyError(f"{self.out}: {LOG_NAME} changed since this run read it (another run wrote to it); "
+                             f"run the study again to resume from everything it holds")
         fh.truncate(self._valid_bytes)  # drop a last line cut short (or a header cut short)
         if not self._valid_bytes:
             fh.write(_dumps({"study_log": LOG_FORMAT, "spec_sha256": self.digest, "spec": self.identity}) + b"\n")

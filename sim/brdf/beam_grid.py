@@ -29,6 +29,9 @@ from sim.errors import ParameterError
 #: Largest incidence the grid traces (deg): past it a beam's cost grows without bound as
 #: rays skim the surface (sim/brdf/microsurface.py), and f_r is held at its last node.
 THETA_I_MAX_DEG = 89.0
+#: Largest exit angle the grid estimates (deg): the kernel estimate divides by cos θo, which
+#: nearer the horizon turns its noise into values 100× too large; f_r is held past it.
+THETA_O_MAX_DEG = 89.0
 
 
 class BeamGrid:
@@ -56,8 +59,8 @@ class BeamGrid:
             raise ParameterError(f"step_deg must lie in [0.25, 10]; got {step_deg!r}")
         self.sample = sample
         self.theta_i = np.radians(np.linspace(0.0, THETA_I_MAX_DEG, int(n_theta_i)))
-        n_o = int(round(90.0 / step_deg))
-        self.theta_o = np.radians(np.linspace(0.0, 90.0, n_o + 1))
+        n_o = int(round(THETA_O_MAX_DEG / step_deg))
+        self.theta_o = np.radians(np.linspace(0.0, THETA_O_MAX_DEG, n_o + 1))
         self.phi = np.radians(np.linspace(0.0, 180.0, int(round(180.0 / step_deg)) + 1))
         self._values: NDArray | None = None
         self._noise: NDArray | None = None
@@ -71,7 +74,7 @@ class BeamGrid:
     def _exit_directions(self) -> NDArray:
         """Exit directions (θo, Δφ over [0, 2π)) of the grid, shape (n_o, 2 n_phi - 2, 3)."""
         phi = np.concatenate([self.phi, 2.0 * math.pi - self.phi[-2:0:-1]])
-        t, p = np.meshgrid(np.minimum(self.theta_o, math.radians(89.999)), phi, indexing="ij")
+        t, p = np.meshgrid(self.theta_o, phi, indexing="ij")
         return np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1)
 
     def build(self) -> None:
@@ -92,6 +95,7 @@ class BeamGrid:
                 mirror_err = np.concatenate([err[:, :1], err[:, -1:n_phi - 1:-1], err[:, n_phi - 1:n_phi]], axis=1)
                 values[k] = 0.5 * (f[:, :n_phi] + mirror)
                 noise[k] = 0.5 * np.sqrt(err[:, :n_phi] ** 2 + mirror_err ** 2)
+                noise[k][:, [0, n_phi - 1]] = err[:, [0, n_phi - 1]]  # Δφ = 0, π: their own mirror
             self._values, self._noise = values, noise
 
     def _lookup(self, grid: NDArray, wi: NDArray, wo: NDArray) -> NDArray:
@@ -133,4 +137,4 @@ class BeamGrid:
         return out
 
 
-__all__ = ["BeamGrid", "THETA_I_MAX_DEG"]
+__all__ = ["BeamGrid", "THETA_I_MAX_DEG", "THETA_O_MAX_DEG"]

@@ -158,3 +158,22 @@ def test_warped_layout_bad_square_is_refused(tmp_path, square, match):
     with pytest.raises(TabulateError, match=match):
         tabulate(GOLD, "warped", 15, tmp_path / "x.h5", square=square, serial=True, progress=False)
     assert os.listdir(tmp_path) == []
+
+
+def test_the_build_key_follows_the_measured_file(tmp_path):
+    from gonio.tabulate import build_key
+
+    f = tmp_path / "x.bsdf"
+    f.write_bytes(b"one")
+    spec = {"rgl": str(f)}
+    a = build_key(spec, "halfdiff3u", 5, "float32", "t")
+    os.utime(f, ns=(1, 1))
+    assert build_key(spec, "halfdiff3u", 5, "float32", "t") != a
+
+
+def test_warped_refuses_grid_only_options(tmp_path, capsys):
+    assert main(["tabulate", "gold-ggx", "--layout", "warped", "--resolution", "15", "--out", str(tmp_path / "x.h5"),
+                 "--serial", "--dtype", "float64"]) == 2
+    assert "apply to the grid layouts" in capsys.readouterr().err
+    with pytest.raises(TabulateError, match="divide 90"):
+        tabulate(GOLD, "warped", 7, tmp_path / "x.h5", serial=True, progress=False)

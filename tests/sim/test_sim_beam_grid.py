@@ -73,3 +73,19 @@ def test_the_spec_key():
     assert from_spec({"model": "microsurface", **SMALL, "incidence_nodes": 3}).grid.beams == 3
     with pytest.raises(SpecError, match="incidence_nodes"):
         from_spec({"model": "microsurface", **SMALL, "incidence_nodes": -1})
+
+
+def test_near_the_horizon_the_grid_holds_its_last_exit_node(gridded):
+    wi = _dir(0.0, 0.0)
+    last = gridded.eval(wi, _dir(89.0, 40.0))
+    for theta_o in (89.5, 89.95, 89.9999):
+        np.testing.assert_allclose(gridded.eval(wi, _dir(theta_o, 40.0)), last, rtol=1e-6)
+
+
+def test_the_plane_of_incidence_keeps_its_own_noise():
+    """Δφ = 0 and π are their own mirror: nothing is averaged there, so the noise is the beam's."""
+    sample = Microsurface(**SMALL, incidence_nodes=2)
+    wi = _dir(0.0, 0.0)
+    wo = _dir(30.0, 0.0)
+    _, err = Microsurface(**SMALL).estimate(wi, wo[None])
+    np.testing.assert_allclose(sample.grid.noise(wi[None], wo[None]), err, rtol=1e-9)

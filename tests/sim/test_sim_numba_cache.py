@@ -25,3 +25,13 @@ def test_a_users_cache_dir_wins(tmp_path):
     out = subprocess.run([sys.executable, "-c", "import sim.numerics, numba; print(numba.config.CACHE_DIR)"],
                          env=env, capture_output=True, text=True, check=True).stdout.strip()
     assert out == str(tmp_path)
+
+
+def test_the_source_hash_changes_with_any_edit(tmp_path):
+    for package in numerics.PACKAGES:
+        (tmp_path / package).mkdir()
+        (tmp_path / package / "a.py").write_text("x = 1\n")
+    before = numerics.source_hash(str(tmp_path))
+    numerics._HASHES.clear()
+    (tmp_path / "sim" / "a.py").write_text("x = 2\n")
+    assert numerics.source_hash(str(tmp_path)) != before

@@ -113,3 +113,56 @@ def test_an_unfinished_build_is_not_read_as_a_table(tmp_path):
     build.close()
     with h5py.File(str(tmp_path / "t.h5.partial"), "r") as f, pytest.raises(StoreError, match="unfinished"):
         read_table(f, "t")
+
+
+def test_coarsen_ignores_a_masked_cell_that_holds_nan():
+    param = halfdiff3u(4, 4, 8)
+    values = np.ones(param.shape + (1,))
+    mask = np.ones(param.shape, bool)
+    mask[0, 0, 0], values[0, 0, 0] = False, np.nan
+    np.testing.assert_array_equal(coarsen(tables.Table(param, values, mask), 2).values, 1.0)
+
+
+def test_lazy_slabs_handed_out_are_not_recycled(table_file):
+    path, ref = table_file
+    with tables.open(path, lazy=True, cache_bytes=1) as probe:
+        slab = probe["t"].values.slab_bytes
+    with tables.open(path, lazy=True, cache_bytes=slab) as f:
+        grid = f["t"].values
+        a = grid[0]
+        grid[1], grid[2]
+        np.testing.assert_array_equal(a, ref.values[0])
+
+
+def test_empty_and_cubic_queries_on_a_lazy_table(table_file):
+    path, ref = table_file
+    with tables.open(path, lazy=True) as f:
+        t = f["t"]
+        assert t.eval(np.zeros((0, 3)), np.zeros((0, 3))).shape == (0, 3)
+        assert t.lookup(np.zeros((0, 4))).shape == (0, 3)
+        with pytest.raises(GridError, match="cubic"):
+            t.lookup(np.full((1, 4), 0.3), method="cubic")
+
+
+def test_a_build_killed_before_its_rename_is_finished_by_the_next_open(tmp_path):
+    import shutil
+
+    param, brdf = spherical4(4, 8, 4, 8), from_spec(GOLD)
+    out = str(tmp_path / "t.h5")
+    build = GridBuild.open(out, "t", param, 3, key="k")
+    nodes = [a.nodes for a in param.axes]
+    from tables.table import node_values
+
+    for k, (s0, s1) in enumerate(build.chunks):
+        mesh = np.meshgrid(nodes[0][s0], nodes[1][s1], *nodes[2:], indexing="ij")
+        v, m = node_values(brdf, *param.directions(np.stack(mesh, axis=-1)))
+        build.write(k, v.astype(np.float32), m)
+    build.close()  # every flag set, killed before finish(): the file is whole
+    shutil.copy(out + ".partial", str(tmp_path / "copy.h5"))
+    with h5py.File(str(tmp_path / "copy.h5"), "r") as f:
+        read_table(f, "t")  # all flags set: a finished table, readable as is
+    again = GridBuild.open(out, "t", param, 3, key="k")
+    assert again.pending() == []
+    again.finish()
+    with tables.open(out) as f:
+        np.testing.assert_array_equal(np.asarray(f["t"].values), tables.Table.from_brdf(brdf, param).values)
