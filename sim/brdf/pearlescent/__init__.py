@@ -5,8 +5,12 @@ for Pearlescent Materials", ACM TOG 39(6), 2020 (SIGGRAPH Asia).
 
 * :mod:`.stack`: the platelet's reflectance and transmittance (coating / substrate /
   coating thin-film stack, coherent in the films, averaged over the substrate thickness).
+* :mod:`.params`: the parameters (:class:`Layer`), their ranges, the seed's preset.
+* :mod:`.fast`: :class:`Pearlescent`, the fast model that campaigns measure.
 """
 
+from sim.brdf.pearlescent.fast import Pearlescent
+from sim.brdf.pearlescent.params import PRESETS, Layer
 from sim.brdf.pearlescent.stack import platelet_rt, stack_rt, tio2_index
 
-__all__ = ["platelet_rt", "stack_rt", "tio2_index"]
+__all__ = ["Layer", "PRESETS", "Pearlescent", "platelet_rt", "stack_rt", "tio2_index"]
