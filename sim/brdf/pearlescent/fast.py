@@ -33,12 +33,20 @@ and absorption k(μ) = ρA ĉ(μ) (1 - R̄ - T̄) + σ_a / μ (ĉ of :mod:`.para
   layer from it), the layer and the top send u(μ) = R_L + T_L² F / (1 - F R_L) back down,
   U = ∫ u 2μ dμ, and the base term is a g(μi) g(μo) / (π (1 - a U)).
 
+The rough top refracts each way through a tilted facet, which turns a direction inside
+by k(μ') δ for a facet slope δ, k = |cos θ / η - cos θ'| (to first order, from Snell's law
+about the facet normal), and a half vector by half that; with the GGX top's slope spread
+taken as α_top per axis (measured on the walk: 10.2° of outgoing spread for α_top = 0.2
+at 40°, where this gives 10.4°), the lobes' widths become
+α² + (k(μi)² + k(μo)²) α_top² / 2 (slope variances add; symmetric, so still reciprocal).
+
 With a white base and no absorption every term but the lobes' shapes is exact in the
 two-flux picture (R_L + T_L = 1 gives u + e = 1, all light leaves); the model is
 reciprocal (every factor is symmetric in ωi', ωo').  What it neglects, measured against
 :class:`.monte_carlo.PearlescentMC` by ``bench/bench_pearlescent.py``: the change of |μ| at
 each platelet (the lobes' exact shapes, the energy a lobe sends past the critical angle,
-which is lost), the rough top's refraction (taken about the mean normal), and correlations
+which is lost), the rough top's refraction (about the mean normal, its blur only as the widths above),
+and correlations
 between the way down and up (none in a medium).
 """
 
@@ -83,10 +91,11 @@ def _lerp(table, j, t, c):
 
 
 @njit(parallel=True, **JIT)
-def _inside_rows(wi, wo, weight, top, a_ss, a_ms, rho_a, depth, refl, beta, norm_ms, diffuse, out):
+def _inside_rows(wi, wo, weight, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl, beta, norm_ms, diffuse, out):
     """out[r] = top[r] + weight[r] (f_ss + f_ms + f_base) at the refracted pairs (module docstring)."""
     nodes = refl.shape[0] - 1
     channels = out.shape[1]
+    a_ss2, a_ms2, blur = a_ss * a_ss, a_ms * a_ms, 0.5 * a_top * a_top
     for r in prange(wi.shape[0]):
         for c in range(channels):
             out[r, c] = top[r, 0]
@@ -97,8 +106,12 @@ def _inside_rows(wi, wo, weight, top, a_ss, a_ms, rho_a, depth, refl, beta, norm
         inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
         hx, hy, hz = hx * inv, hy * inv, hz * inv
         ch = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-        p_ss = distribution_d(BECKMANN, hx, hy, hz, a_ss, a_ss) * hz
-        p_ms = distribution_d(BECKMANN, hx, hy, hz, a_ms, a_ms) * hz
+        k_i = abs(math.sqrt(max(1.0 - eta * eta * (1.0 - iz * iz), 0.0)) / eta - iz)
+        k_o = abs(math.sqrt(max(1.0 - eta * eta * (1.0 - oz * oz), 0.0)) / eta - oz)
+        widen = blur * (k_i * k_i + k_o * k_o)
+        w_ss, w_ms = math.sqrt(a_ss2 + widen), math.sqrt(a_ms2 + widen)
+        p_ss = distribution_d(BECKMANN, hx, hy, hz, w_ss, w_ss) * hz
+        p_ms = distribution_d(BECKMANN, hx, hy, hz, w_ms, w_ms) * hz
         lobe = 0.25 / (iz * oz)
         xh, xi, xo = ch * nodes, iz * nodes, oz * nodes
         jh, ji, jo = min(int(xh), nodes - 1), min(int(xi), nodes - 1), min(int(xo), nodes - 1)
@@ -219,7 +232,7 @@ class Pearlescent(BRDF):
             a_in, t_in = self.coat.refracted(a)
             b_in, t_out = self.coat.refracted(b)
             _inside_rows(a_in, b_in, np.ascontiguousarray(t_in * t_out / eta2), f, self.alpha_ss, self.alpha_ms,
-                         self._rho_a, self.layer.thickness_um, self._refl, self._beta, self._norm_ms, self._diffuse,
+                         self.layer.top_roughness, self.layer.binder_index, self._rho_a, self.layer.thickness_um, self._refl, self._beta, self._norm_ms, self._diffuse,
                          out[rows])
 
 
