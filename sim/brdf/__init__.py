@@ -15,6 +15,7 @@ from sim.brdf.layered import Layered
 from sim.brdf.microfacet import Distribution, Microfacet, cook_torrance
 from sim.brdf.microsurface import Microsurface
 from sim.brdf.mix import Mix
+from sim.brdf.pearlescent import Pearlescent, PearlescentMC
 from sim.brdf.phong import BlinnPhong, Phong
 from sim.brdf.spec import fresnel_from_spec, from_spec, model_names
 from sim.brdf.specular import Mirror, SmoothGlass
@@ -22,6 +23,7 @@ from sim.brdf.thin_film import ThinFilm
 
 __all__ = [
     "BRDF", "Lambertian", "Mirror", "SmoothGlass", "Phong", "BlinnPhong", "Distribution", "Microfacet",
-    "cook_torrance", "AshikhminShirley", "Lafortune", "Mix", "Layered", "ThinFilm", "Microsurface", "preset", "preset_names", "from_spec",
+    "cook_torrance", "AshikhminShirley", "Lafortune", "Mix", "Layered", "ThinFilm", "Microsurface", "Pearlescent",
+    "PearlescentMC", "preset", "preset_names", "from_spec",
     "fresnel_from_spec", "model_names",
 ]

@@ -21,6 +21,8 @@ from sim.brdf.layered import Layered
 from sim.brdf.microfacet import Distribution, Microfacet, cook_torrance
 from sim.brdf.microsurface import Microsurface
 from sim.brdf.mix import Mix
+from sim.brdf.pearlescent import Pearlescent, PearlescentMC
+from sim.brdf.pearlescent.params import LAYER_KEYS, layer_from_mapping
 from sim.brdf.phong import BlinnPhong, Phong
 from sim.brdf.specular import Mirror, SmoothGlass
 from sim.brdf.thin_film import ThinFilm
@@ -188,6 +190,28 @@ def _microsurface(t: _Table) -> BRDF:
     return _guard(t.path, lambda: Microsurface(fresnel=fresnel, **kwargs))
 
 
+def _pearlescent(t: _Table) -> BRDF:
+    """Coated platelets in a binder (:mod:`sim.brdf.pearlescent`): the keys of
+    :class:`~sim.brdf.pearlescent.params.Layer`, ``preset = "guillen-2020"`` (its values,
+    which the other keys override), ``wavelengths_nm`` or ``bands = 31``; ``ground_truth =
+    true`` selects the Monte Carlo walk, with ``rays``, ``seed`` and ``kernel_deg``."""
+    values = {key: t.get(key) for key in (*LAYER_KEYS, "preset", "wavelengths_nm", "bands") if key in t.data}
+    t.used.update((*LAYER_KEYS, "preset", "wavelengths_nm", "bands"))
+    truth = t.get("ground_truth", False)
+    if not isinstance(truth, bool):
+        raise SpecError(f"{t.path}.ground_truth", f"must be true or false; got {truth!r}")
+    walk = {key: t.get(key) for key in ("rays", "seed", "kernel_deg") if key in t.data}
+    t.used.update(("rays", "seed", "kernel_deg"))
+    if walk and not truth:
+        raise SpecError(f"{t.path}.{sorted(walk)[0]}", "applies only with ground_truth = true")
+    try:
+        layer = layer_from_mapping(values)
+        return PearlescentMC(layer, **walk) if truth else Pearlescent(layer)
+    except SimError as exc:  # the messages start with the parameter's name: point at its key
+        key = str(exc).split(" ", 1)[0]
+        raise SpecError(f"{t.path}.{key}" if key in t.data else t.path, str(exc)) from None
+
+
 def _simple(cls: type, **defaults: Any) -> Callable[[_Table], BRDF]:
     def build(t: _Table) -> BRDF:
         kwargs = {key: t.get(key, default) for key, default in defaults.items()}
@@ -211,6 +235,7 @@ _BUILDERS: dict[str, Callable[[_Table], BRDF]] = {
     "layered": _layered,
     "thin-film": _thin_film,
     "microsurface": _microsurface,
+    "pearlescent": _pearlescent,
 }
 
 

@@ -81,13 +81,24 @@ def test_reciprocal_isotropic_finite(density, coating, deviation, roughness, eta
 @pytest.mark.parametrize("albedo_", [1.0, 0.6])
 def test_furnace(albedo_):
     """A clear binder with clear platelets over a white base returns all the light, up to
-    the lobes' approximate normalization: measured within [0.95, 1.015] from 0 to 89°."""
+    the lobes' leaving through the top at their own directions (not flagged conserving):
+    measured within [0.965, 1.010] from 0 to 89.9999° for the seed pigment."""
     model = Pearlescent(Layer.from_preset("guillen-2020", albedo=albedo_))
-    rho = albedo(model, np.array([_up(t) for t in (0.0, 30.0, 60.0, 80.0, 89.0)]), rtol=1e-4)
+    assert not model.conserves_energy
+    rho = albedo(model, np.array([_up(t) for t in (0.0, 30.0, 60.0, 80.0, 89.0, 89.9999)]), rtol=1e-4)
     if albedo_ == 1.0:
-        assert np.all(rho < 1.015) and np.all(rho > 0.95)
+        assert np.all(rho < 1.011) and np.all(rho > 0.96)
     else:
         assert np.all(rho < 1.0)
+
+
+@pytest.mark.parametrize("params", [dict(density=0.5, normal_deviation=0.3, binder_index=1.2),
+                                    dict(density=0.5, normal_deviation=0.05, top_roughness=0.3)])
+def test_furnace_at_the_worst_measured_points(params):
+    """The largest albedos of the documented sweep (class Notes): bounded by 1.05."""
+    model = Pearlescent(albedo=1.0, **params)
+    rho = albedo(model, np.array([_up(t) for t in (60.0, 89.9)]), rtol=1e-4)
+    assert rho.max() < 1.05
 
 
 def test_no_platelets_is_the_binder_over_the_base():
@@ -146,3 +157,23 @@ def test_bad_directions(seed_model):
         seed_model.eval([0.0, 0.0, 2.0], _up(10))
     with pytest.raises(ParameterError, match="unknown pearlescent preset"):
         Layer.from_preset("nacre")
+
+
+def test_from_spec():
+    from sim.brdf import PearlescentMC, from_spec
+    from sim.errors import SpecError
+
+    wi, wo = _up(30.0), _up(30.0, math.pi)
+    seed = from_spec({"model": "pearlescent", "preset": "guillen-2020"})
+    np.testing.assert_array_equal(seed.eval(wi, wo), Pearlescent(SEED).eval(wi, wo))
+    np.testing.assert_array_equal(from_spec({"model": "pearlescent"}).eval(wi, wo), seed.eval(wi, wo))  # the defaults
+    assert from_spec({"model": "pearlescent", "bands": 31}).wavelengths_nm[::10] == (400.0, 500.0, 600.0, 700.0)
+    truth = from_spec({"model": "pearlescent", "ground_truth": True, "rays": 512, "seed": 2})
+    assert isinstance(truth, PearlescentMC) and truth.rays == 512 and not truth.is_reciprocal
+    for spec, path in (({"densty": 0.1}, "sample.densty"), ({"density": 0.9}, "sample.density"),
+                       ({"rays": 512}, "sample.rays"), ({"ground_truth": 1}, "sample.ground_truth"),
+                       ({"bands": 7}, "sample.bands"), ({"albedo": [0.5, 2.0, 0.5]}, "sample.albedo"),
+                       ({"bands": 31, "wavelengths_nm": [500.0]}, "sample")):
+        with pytest.raises(SpecError) as err:
+            from_spec({"model": "pearlescent", **spec})
+        assert err.value.path == path

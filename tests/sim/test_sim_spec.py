@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sim.brdf import (
-    AshikhminShirley, BlinnPhong, Lafortune, Lambertian, Layered, Microfacet, Microsurface, Mirror, Mix, Phong,
-    SmoothGlass, ThinFilm,
+    AshikhminShirley, BlinnPhong, Lafortune, Lambertian, Layered, Microfacet, Microsurface, Mirror, Mix, Pearlescent,
+    Phong, SmoothGlass, ThinFilm,
     from_spec, model_names, preset,
 )
 from sim.brdf.spec import fresnel_from_spec
@@ -41,11 +41,12 @@ EXAMPLES = {
                      "fresnel": {"conductor": {"material": "Ag"}}},
     "thin-film": {"model": "thin-film", "distribution": "ggx", "alpha": 0.1, "film": {"eta": 1.38, "thickness_nm": 320.0},
                   "base": {"conductor": {"material": "Cu"}}},
+    "pearlescent": {"model": "pearlescent", "preset": "guillen-2020", "coating_thickness_nm": 120.0},
 }
 TYPES = {"lambertian": Lambertian, "mirror": Mirror, "smooth-glass": SmoothGlass, "phong": Phong,
          "blinn-phong": BlinnPhong, "cook-torrance": Microfacet, "microfacet": Microfacet,
          "ashikhmin-shirley": AshikhminShirley, "lafortune": Lafortune, "preset": Lafortune, "mix": Mix,
-         "layered": Layered, "thin-film": ThinFilm, "microsurface": Microsurface}
+         "layered": Layered, "thin-film": ThinFilm, "microsurface": Microsurface, "pearlescent": Pearlescent}
 
 
 def test_examples_cover_every_model_name():

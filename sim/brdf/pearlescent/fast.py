@@ -91,9 +91,15 @@ def _lerp(table, j, t, c):
 
 
 @njit(parallel=True, **JIT)
-def _inside_rows(wi, wo, weight, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl, beta, norm_ms, diffuse, out):
-    """out[r] = top[r] + weight[r] (f_ss + f_ms + f_base) at the refracted pairs (module docstring)."""
+def _inside_rows(wi, wo, ci, co, weight, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl, beta, norm_ms, diffuse,
+                 out):
+    """out[r] = top[r] + weight[r] (f_ss + f_ms + f_base) at the refracted pairs (module docstring).
+
+    ``wi``, ``wo``: refracted directions; ``ci``, ``co``: the outside cosines.  ``refl``
+    (N, C) is tabulated over cos θ uniform on [0, 1] in the binder; ``beta``, ``norm_ms``
+    and ``diffuse`` (N', C) over the outside cosine, uniform on [0, 1]."""
     nodes = refl.shape[0] - 1
+    nodes_t = beta.shape[0] - 1
     channels = out.shape[1]
     a_ss2, a_ms2, blur = a_ss * a_ss, a_ms * a_ms, 0.5 * a_top * a_top
     for r in prange(wi.shape[0]):
@@ -106,15 +112,15 @@ def _inside_rows(wi, wo, weight, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl
         inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
         hx, hy, hz = hx * inv, hy * inv, hz * inv
         ch = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-        k_i = abs(math.sqrt(max(1.0 - eta * eta * (1.0 - iz * iz), 0.0)) / eta - iz)
-        k_o = abs(math.sqrt(max(1.0 - eta * eta * (1.0 - oz * oz), 0.0)) / eta - oz)
+        k_i = abs(ci[r] / eta - iz)
+        k_o = abs(co[r] / eta - oz)
         widen = blur * (k_i * k_i + k_o * k_o)
         w_ss, w_ms = math.sqrt(a_ss2 + widen), math.sqrt(a_ms2 + widen)
         p_ss = distribution_d(BECKMANN, hx, hy, hz, w_ss, w_ss) * hz
         p_ms = distribution_d(BECKMANN, hx, hy, hz, w_ms, w_ms) * hz
         lobe = 0.25 / (iz * oz)
-        xh, xi, xo = ch * nodes, iz * nodes, oz * nodes
-        jh, ji, jo = min(int(xh), nodes - 1), min(int(xi), nodes - 1), min(int(xo), nodes - 1)
+        xh, xi, xo = ch * nodes, min(max(ci[r], 0.0), 1.0) * nodes_t, min(max(co[r], 0.0), 1.0) * nodes_t
+        jh, ji, jo = min(int(xh), nodes - 1), min(int(xi), nodes_t - 1), min(int(xo), nodes_t - 1)
         th, ti, to = xh - jh, xi - ji, xo - jo
         for c in range(channels):
             b = depth * (_lerp(beta, ji, ti, c) + _lerp(beta, jo, to, c))
@@ -140,9 +146,15 @@ class Pearlescent(BRDF):
     Notes
     -----
     Channels are the wavelengths ``wavelengths_nm`` (RGB primaries by default), each exact
-    at its wavelength.  Reciprocal by construction; energy conservation is not claimed (the
-    multiple-scattering lobe's normalization is approximate: measured within
-    ``tests/sim/test_sim_pearlescent.py``'s furnace bound).
+    at its wavelength.  Reciprocal by construction.  Energy conservation is not claimed:
+    the two-flux bookkeeping returns exactly what enters, but the lobes leave through the
+    top's transmittance at their own directions, not at the mirror one they are booked
+    at, and near grazing that transmittance changes across a lobe.  Measured (white base,
+    clear binder and platelets, ``tests/sim/test_sim_pearlescent.py``): the seed pigment's
+    albedo lies in [0.965, 1.010] from 0° to 89.9999°; over density 0.005-0.5, normal
+    deviation 1e-3-0.3, top roughness 1e-4-0.3, binder index 1.2-2.5 and θi up to 89.9°
+    the largest albedo is 1.047 (density 0.5, deviation 0.3, η = 1.2, at 89.9°), and a
+    rough top at grazing loses up to 42 % (the lobe's half past the critical angle).
     """
 
     is_isotropic = True
@@ -166,20 +178,26 @@ class Pearlescent(BRDF):
                 f"substrate_thickness_nm={lay.substrate_thickness_nm:g}±{lay.substrate_deviation_nm:g}, "
                 f"albedo={lay.albedo.tolist()}, channels={self.channels})")
 
-    def top_reflectance_inside(self, mu: NDArray) -> NDArray[np.float64]:
+    def top_reflectance_inside(self, mu: NDArray, cos_out: NDArray | None = None) -> NDArray[np.float64]:
         """F(μ): what the top reflects of light arriving from below at cos θ' = μ (M,):
-        1 past the critical angle, else 1 - T_top of the matching outside direction."""
+        1 past the critical angle, else 1 - T_top of the matching outside direction, whose
+        cosine ``cos_out`` may be given (exact where μ crowds at the critical angle; at the
+        critical angle itself, the limit: T_top just above the horizon)."""
         eta = self.layer.binder_index
-        sin_out2 = eta * eta * (1.0 - mu * mu)
+        mu_c = math.sqrt(max(1.0 - 1.0 / (eta * eta), 0.0))
         out = np.ones_like(mu)
-        ok = sin_out2 < 1.0
-        w = np.stack([np.sqrt(sin_out2[ok]), np.zeros(ok.sum()), np.sqrt(1.0 - sin_out2[ok])], axis=-1)
+        ok = mu >= mu_c
+        if cos_out is None:
+            cos_out = eta * np.sqrt(np.maximum(mu * mu - mu_c * mu_c, 0.0))
+        c = np.clip(cos_out[ok], 1e-9, 1.0)
+        w = np.stack([np.sqrt(1.0 - c * c), np.zeros(c.size), c], axis=-1)
         out[ok] = 1.0 - self.coat.refracted(w)[1]
         return out
 
-    def slab(self, mu: NDArray) -> dict[str, NDArray]:
-        """The two-flux quantities at inside cosines ``mu`` (M,): rates s, k (1/µm, (M, C)),
-        R_L, T_L, the top's F (M, 1), u and g (module docstring)."""
+    def slab(self, mu: NDArray, cos_out: NDArray | None = None) -> dict[str, NDArray]:
+        """The two-flux quantities at inside cosines ``mu`` (M,) (outside cosines ``cos_out``
+        if known): rates s, k (1/µm, (M, C)), R_L, T_L, the top's F (M, 1), u and g
+        (module docstring)."""
         lay, tab = self.layer, self.layer.tables
         nodes = tab["mu"]
         r = np.stack([np.interp(mu, nodes, tab["R"][:, c]) for c in range(self.channels)], -1)
@@ -190,15 +208,21 @@ class Pearlescent(BRDF):
         s = rho_a * c_hat * r
         k = rho_a * c_hat * np.maximum(1.0 - r - t, 0.0) + lay.binder_absorption / h / np.maximum(mu, 1e-12)[:, None]
         r_l, t_l = kubelka_munk(s * h, k * h)
-        f = self.top_reflectance_inside(mu)[:, None]
+        f = self.top_reflectance_inside(mu, cos_out)[:, None]
         loop = np.maximum(1.0 - f * r_l, 1e-300)
         return {"s": s, "k": k, "R_L": r_l, "T_L": t_l, "F": f, "u": r_l + t_l * t_l * f / loop, "g": t_l / loop,
                 "loop": loop}
 
     def _build_tables(self) -> None:
         lay, tab = self.layer, self.layer.tables
-        mu = tab["mu"]
-        sl = self.slab(mu)
+        eta = lay.binder_index
+        mu_c = math.sqrt(max(1.0 - 1.0 / (eta * eta), 0.0))
+        # Over the outside cosines, uniform: the light refracted from outside has μ in
+        # [μc, 1], and grazing light crowds at μc (85°-90° outside is μc + [0, 3e-4] for
+        # η = 1.5), where F falls from 1; below μc F is 1, trapped light that no node blends in.
+        cos_out = np.linspace(0.0, 1.0, tab["mu"].size)
+        mu = np.sqrt(1.0 - (1.0 - cos_out * cos_out) / (eta * eta))
+        sl = self.slab(mu, cos_out)
         h = lay.thickness_um
         beta = sl["s"] + sl["k"]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -207,8 +231,6 @@ class Pearlescent(BRDF):
         c_ms = (mean_projection(mu, self.alpha_ms) / np.maximum(mu, 1e-12))[:, None]
         # U = ∫ u(μ) 2μ dμ, split at the critical angle where F jumps to 1.
         x, w = np.polynomial.legendre.leggauss(U_NODES)
-        eta = lay.binder_index
-        mu_c = math.sqrt(max(1.0 - 1.0 / (eta * eta), 0.0))
         total = np.zeros(self.channels)
         for lo, hi in ((0.0, mu_c), (mu_c, 1.0)):
             if hi > lo:
@@ -231,9 +253,10 @@ class Pearlescent(BRDF):
             self.coat.coat._eval_rows(a, b, f)
             a_in, t_in = self.coat.refracted(a)
             b_in, t_out = self.coat.refracted(b)
-            _inside_rows(a_in, b_in, np.ascontiguousarray(t_in * t_out / eta2), f, self.alpha_ss, self.alpha_ms,
-                         self.layer.top_roughness, self.layer.binder_index, self._rho_a, self.layer.thickness_um, self._refl, self._beta, self._norm_ms, self._diffuse,
-                         out[rows])
+            _inside_rows(a_in, b_in, np.ascontiguousarray(a[:, 2]), np.ascontiguousarray(b[:, 2]),
+                         np.ascontiguousarray(t_in * t_out / eta2), f, self.alpha_ss, self.alpha_ms,
+                         self.layer.top_roughness, self.layer.binder_index, self._rho_a, self.layer.thickness_um,
+                         self._refl, self._beta, self._norm_ms, self._diffuse, out[rows])
 
 
 __all__ = ["Pearlescent", "kubelka_munk"]

@@ -32,8 +32,9 @@ for every thread count and the same ray numbers serve every incidence (smooth in
 f_r is estimated from the exits with :func:`sim.microsurface.kernel_estimate` (a von
 Mises-Fisher kernel), as :class:`sim.brdf.microsurface.Microsurface` does; its standard
 error :meth:`PearlescentMC.noise` is the same estimator on the squared weights.  The
-estimate conserves energy exactly (the kernel integrates to 1); it is reciprocal only
-within its noise, so ``is_reciprocal`` is False.
+estimate conserves energy exactly for one channel and in expectation for several (the
+kernel integrates to 1; ``conserves_energy`` says which); it is reciprocal only within its
+noise, so ``is_reciprocal`` is False.
 """
 
 from __future__ import annotations
@@ -297,7 +298,6 @@ class PearlescentMC(BRDF):
 
     is_isotropic = True
     is_reciprocal = False
-    conserves_energy = True
 
     def __init__(self, layer: Layer | None = None, rays: int = 1 << 18, seed: int = 0, kernel_deg: float = 2.0,
                  **params: object) -> None:
@@ -311,6 +311,10 @@ class PearlescentMC(BRDF):
         self.kappa = 1.0 / math.radians(self.kernel_deg) ** 2
         self.channels = self.layer.channels
         self.wavelengths_nm = self.layer.wavelengths_nm
+        # One channel: every weight is a product of R + T, albedos and absorptions, at most 1,
+        # and the kernel's mass is what left.  Several: the balance weights reach up to C,
+        # so a beam's albedo exceeds 1 by its noise (it conserves energy in expectation).
+        self.conserves_energy = self.channels == 1
         self.coat = Layered(Lambertian(1.0), self.layer.binder_index, self.layer.top_roughness)
         self._beams: OrderedDict[bytes, Beam] = OrderedDict()
         self._lock = threading.Lock()

@@ -27,7 +27,7 @@ Units and meanings here:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -217,6 +217,10 @@ class Layer:
         return {"mu": mu, "R": np.ascontiguousarray(r), "T": np.ascontiguousarray(t), "projection": proj, "c_hat": c_hat}
 
 
+#: The keyword parameters of :class:`Layer` (the spec keys of ``model = "pearlescent"``).
+LAYER_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Layer) if f.init and f.name != "wavelengths_nm")
+
+
 def layer_from_mapping(values: Mapping[str, Any]) -> Layer:
     """A :class:`Layer` from keyword values, with ``preset`` and ``bands`` resolved."""
     values = dict(values)
@@ -227,4 +231,4 @@ def layer_from_mapping(values: Mapping[str, Any]) -> Layer:
     return Layer(wavelengths_nm=waves, **values)
 
 
-__all__ = ["Layer", "PRESETS", "RANGES", "BANDS_31", "mean_projection", "wavelengths_from", "layer_from_mapping"]
+__all__ = ["Layer", "LAYER_KEYS", "PRESETS", "RANGES", "BANDS_31", "mean_projection", "wavelengths_from", "layer_from_mapping"]
