@@ -99,7 +99,7 @@ def direction_pairs() -> tuple[np.ndarray, np.ndarray]:
 def model_cases() -> list[tuple[str, object]]:
     """(name, BRDF) for every analytic model over its extreme parameters."""
     from sim.brdf import (
-        AshikhminShirley, BlinnPhong, Distribution, Lafortune, Lambertian, Microfacet, Mirror, Mix, Phong,
+        AshikhminShirley, BlinnPhong, Distribution, Lafortune, Lambertian, Microfacet, Mirror, Mix, Pearlescent, Phong,
         SmoothGlass, cook_torrance, preset,
     )
     from sim.fresnel import Fresnel
@@ -130,6 +130,13 @@ def model_cases() -> list[tuple[str, object]]:
             (f"ashikhmin {e:g} x {max(e * 1e-3, 1.0):g}", AshikhminShirley(0.3, 0.7, e, max(e * 1e-3, 1.0))),
             (f"lafortune n={e:g}", Lafortune(0.1, [{"cxy": -1.0, "cz": 0.99, "n": e, "rho_s": 0.9}])),
         ]
+    cases += [
+        ("pearlescent guillen-2020", Pearlescent()),
+        ("pearlescent dense, aligned 1e-4", Pearlescent(density=0.5, normal_deviation=1e-4, roughness=0.0,
+                                                        thickness_um=1e4, top_roughness=1e-7)),
+        ("pearlescent rough 1, eta=3", Pearlescent(normal_deviation=1.0, roughness=1.0, top_roughness=1.0, binder_index=3.0)),
+        ("pearlescent no platelets, eta=1", Pearlescent(density=0.0, binder_index=1.0)),
+    ]
     return cases
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from sim.brdf import (
     AshikhminShirley, BlinnPhong, Distribution, Lafortune, Lambertian, Layered, Microfacet, Mirror, Mix, Phong,
-    Microsurface, SmoothGlass, ThinFilm, cook_torrance, preset,
+    Microsurface, Pearlescent, PearlescentMC, SmoothGlass, ThinFilm, cook_torrance, preset,
 )
 from sim.brdf.microfacet import ALPHA_MIN
 from sim.fresnel import Fresnel
@@ -86,6 +86,16 @@ def catalog() -> list[tuple[str, object]]:
     for slope in (0.0, 0.3, 3.0):
         models.append((f"microsurface-{slope:g}", Microsurface(slope, size=32, rays=256, fresnel=FRESNELS["k1e4"], kernel_deg=10.0)))
     models.append(("layered-twice", Layered(Layered(Lambertian([0.9, 0.5, 0.1]), 1.3, 0.3, 0.5), 1.6, 0.01)))
+    models += [
+        ("pearlescent-seed", Pearlescent()),
+        ("pearlescent-dense-aligned", Pearlescent(density=0.5, normal_deviation=1e-4, roughness=0.0, thickness_um=1e4,
+                                                  top_roughness=1e-7)),
+        ("pearlescent-rough-eta3", Pearlescent(normal_deviation=1.0, roughness=1.0, top_roughness=1.0, binder_index=3.0)),
+        ("pearlescent-eta1-empty", Pearlescent(density=0.0, binder_index=1.0)),
+        ("pearlescent-absorbing", Pearlescent(binder_absorption=700.0, coating=5.0, coating_k=5.0, density=1e-9)),
+        ("pearlescent-mc", PearlescentMC(rays=256, kernel_deg=10.0)),
+        ("pearlescent-mc-1ch", PearlescentMC(rays=256, kernel_deg=10.0, wavelengths_nm=[546.1], albedo=1.0)),
+    ]
     return models
 
 
