@@ -64,6 +64,7 @@ SAMPLE_PRESETS: dict[str, dict[str, Any]] = {
     "alum-bronze": {"model": "preset", "name": "alum-bronze"},
     "clear-coat": {"model": "layered", "coat": {"eta": 1.5, "alpha": 0.04, "absorption": [0.02, 0.1, 0.3]},
                    "base": {"model": "lambertian", "albedo": [0.7, 0.12, 0.08]}},
+    "pearlescent": {"model": "pearlescent", "preset": "guillen-2020", "top_roughness": 0.04},
 }
 _CODECS_SMALL = [{"codec": "lossless"}, {"codec": "quantized", "mode": "log-u16"},
                  {"codec": "quantized", "mode": "float16"}, {"codec": "lowrank", "rank": 2},
