@@ -177,3 +177,20 @@ def test_from_spec():
         with pytest.raises(SpecError) as err:
             from_spec({"model": "pearlescent", **spec})
         assert err.value.path == path
+
+
+def test_the_specular_lobes_hue_shifts_with_angle_as_the_film_predicts():
+    """The platelet lobe's spectrum (black base, dilute platelets, so the lobe is the
+    platelets' reflectance) peaks where 2 n d cos θt = λ/2, θt the angle in the coating,
+    sin θt = sin θ / n: from 550 nm at normal incidence toward the blue as θ grows."""
+    n, d = 2.5, 55.0
+    waves = np.arange(400.0, 701.0, 5.0)
+    model = Pearlescent(coating=n, coating_thickness_nm=d, density=0.005, albedo=0.0, wavelengths_nm=waves)
+    peaks = []
+    for theta in (0.0, 40.0, 60.0):
+        lobe = _inside(model, _up(theta), _up(theta, math.pi))
+        peak = float(waves[np.argmax(lobe)])
+        cos_t = math.sqrt(1.0 - (math.sin(math.radians(theta)) / n) ** 2)
+        assert peak == pytest.approx(4.0 * n * d * cos_t, abs=12.0)
+        peaks.append(peak)
+    assert peaks[0] > peaks[1] > peaks[2]
