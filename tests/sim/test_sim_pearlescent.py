@@ -112,7 +112,7 @@ def test_no_platelets_is_the_binder_over_the_base():
     wi, wo = _directions(rng, 200), _directions(rng, 200)
     top = layered.coat.eval(wi, wo)
     np.testing.assert_allclose(model.eval(wi, wo) - top, (layered.eval(wi, wo) - top) / (1 - model.layer.albedo * model.U),
-                               rtol=1e-9, atol=1e-15)
+                               rtol=1e-4, atol=1e-15)  # T_top resampled on the model's own table
 
 
 def test_aligned_platelets_concentrate_into_the_specular_direction():

@@ -8,8 +8,9 @@ facets Beckmann(``roughness``)) that reflect R(θ) and transmit T(θ) straight o
 
     f(ωi, ωo) = f_top(ωi, ωo) + T_top(ωi) T_top(ωo) f_in(ωi', ωo') / η²
 
-exactly as :class:`sim.brdf.layered.Layered` (whose refraction and T = 1 - E this model
-reuses: ωi', ωo' refracted about the mean normal, the n² law of radiance).  Inside, with
+exactly as :class:`sim.brdf.layered.Layered` (whose T = 1 - E this model reuses,
+tabulated over cos θ, and whose refraction about the mean normal it repeats in its kernel:
+ωi', ωo' with sin θ' = sin θ / η, the n² law of radiance).  Inside, with
 μ = cos θ' and depth rates (per unit of vertical depth) of reflection s(μ) = ρA ĉ(μ) R̄(μ)
 and absorption k(μ) = ρA ĉ(μ) (1 - R̄ - T̄) + σ_a / μ (ĉ of :mod:`.params`):
 
@@ -66,6 +67,8 @@ from sim.numerics import JIT, njit, prange
 
 #: The multiple-scattering lobe's width over the single-scattering one's.
 MS_WIDTH = math.sqrt(3.0)
+#: Nodes of the tables over the outside cosine (uniform on [0, 1]).
+OUT_NODES = 2049
 #: Gauss-Legendre nodes of U = ∫ u(μ) 2μ dμ, on each side of the critical angle.
 U_NODES = 64
 
@@ -91,44 +94,55 @@ def _lerp(table, j, t, c):
 
 
 @njit(parallel=True, **JIT)
-def _inside_rows(wi, wo, ci, co, weight, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl, beta, norm_ms, diffuse,
-                 out):
-    """out[r] = top[r] + weight[r] (f_ss + f_ms + f_base) at the refracted pairs (module docstring).
+def _inside_rows(wi, wo, top, a_ss, a_ms, a_top, eta, rho_a, depth, refl, beta, norm_ms, diffuse, t_over_eta, out):
+    """out[r] = top[r] + T(θi) T(θo) / η² (f_ss + f_ms + f_base) at the pairs refracted (module docstring).
 
-    ``wi``, ``wo``: refracted directions; ``ci``, ``co``: the outside cosines.  ``refl``
-    (N, C) is tabulated over cos θ uniform on [0, 1] in the binder; ``beta``, ``norm_ms``
-    and ``diffuse`` (N', C) over the outside cosine, uniform on [0, 1]."""
+    ``wi``, ``wo``: the outside directions, refracted here as :meth:`Layered.refracted`
+    does (sin θ' = sin θ / η, the same azimuth).  ``refl`` (N, C) is tabulated over cos θ
+    uniform on [0, 1] in the binder; ``beta``, ``norm_ms``, ``diffuse`` (N', C) and
+    ``t_over_eta`` (N',) = T_top / η over the outside cosine, uniform on [0, 1]; ``norm_ms``
+    and ``diffuse`` carry that factor already."""
     nodes = refl.shape[0] - 1
     nodes_t = beta.shape[0] - 1
     channels = out.shape[1]
     a_ss2, a_ms2, blur = a_ss * a_ss, a_ms * a_ms, 0.5 * a_top * a_top
+    inv_eta = 1.0 / eta
+    spread = 1.0 - inv_eta * inv_eta
     for r in prange(wi.shape[0]):
         for c in range(channels):
             out[r, c] = top[r, 0]
-        if weight[r] <= 0.0:
+        ci, co = wi[r, 2], wo[r, 2]
+        if ci <= 0.0 or co <= 0.0:
             continue
-        ix, iy, iz, ox, oy, oz = wi[r, 0], wi[r, 1], wi[r, 2], wo[r, 0], wo[r, 1], wo[r, 2]
+        ix, iy, ox, oy = wi[r, 0] * inv_eta, wi[r, 1] * inv_eta, wo[r, 0] * inv_eta, wo[r, 1] * inv_eta
+        iz = math.sqrt(ci * ci + spread * (wi[r, 0] * wi[r, 0] + wi[r, 1] * wi[r, 1]))
+        oz = math.sqrt(co * co + spread * (wo[r, 0] * wo[r, 0] + wo[r, 1] * wo[r, 1]))
+        xh, xi, xo = 0.0, min(ci, 1.0) * nodes_t, min(co, 1.0) * nodes_t
+        ji, jo = min(int(xi), nodes_t - 1), min(int(xo), nodes_t - 1)
+        ti, to = xi - ji, xo - jo
+        weight = (t_over_eta[ji] + ti * (t_over_eta[ji + 1] - t_over_eta[ji])) * (
+            t_over_eta[jo] + to * (t_over_eta[jo + 1] - t_over_eta[jo]))
         hx, hy, hz = ix + ox, iy + oy, iz + oz
         inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
         hx, hy, hz = hx * inv, hy * inv, hz * inv
         ch = min(0.5 * ((ix * hx + iy * hy + iz * hz) + (ox * hx + oy * hy + oz * hz)), 1.0)
-        k_i = abs(ci[r] / eta - iz)
-        k_o = abs(co[r] / eta - oz)
+        k_i = abs(ci * inv_eta - iz)
+        k_o = abs(co * inv_eta - oz)
         widen = blur * (k_i * k_i + k_o * k_o)
         w_ss, w_ms = math.sqrt(a_ss2 + widen), math.sqrt(a_ms2 + widen)
         p_ss = distribution_d(BECKMANN, hx, hy, hz, w_ss, w_ss) * hz
         p_ms = distribution_d(BECKMANN, hx, hy, hz, w_ms, w_ms) * hz
         lobe = 0.25 / (iz * oz)
-        xh, xi, xo = ch * nodes, min(max(ci[r], 0.0), 1.0) * nodes_t, min(max(co[r], 0.0), 1.0) * nodes_t
-        jh, ji, jo = min(int(xh), nodes - 1), min(int(xi), nodes_t - 1), min(int(xo), nodes_t - 1)
-        th, ti, to = xh - jh, xi - ji, xo - jo
+        xh = ch * nodes
+        jh = min(int(xh), nodes - 1)
+        th = xh - jh
         for c in range(channels):
             b = depth * (_lerp(beta, ji, ti, c) + _lerp(beta, jo, to, c))
             att = depth * (-math.expm1(-b) / b) if b > 1e-12 else depth
-            f_ss = rho_a * p_ss * _lerp(refl, jh, th, c) * lobe * att
+            f_ss = weight * rho_a * p_ss * _lerp(refl, jh, th, c) * lobe * att
             f_ms = p_ms * _lerp(norm_ms, ji, ti, c) * _lerp(norm_ms, jo, to, c) * lobe
             f_base = _lerp(diffuse, ji, ti, c) * _lerp(diffuse, jo, to, c)
-            out[r, c] += weight[r] * (f_ss + f_ms + f_base)
+            out[r, c] += f_ss + f_ms + f_base
 
 
 class Pearlescent(BRDF):
@@ -220,7 +234,7 @@ class Pearlescent(BRDF):
         # Over the outside cosines, uniform: the light refracted from outside has μ in
         # [μc, 1], and grazing light crowds at μc (85°-90° outside is μc + [0, 3e-4] for
         # η = 1.5), where F falls from 1; below μc F is 1, trapped light that no node blends in.
-        cos_out = np.linspace(0.0, 1.0, tab["mu"].size)
+        cos_out = np.linspace(0.0, 1.0, OUT_NODES)
         mu = np.sqrt(1.0 - (1.0 - cos_out * cos_out) / (eta * eta))
         sl = self.slab(mu, cos_out)
         h = lay.thickness_um
@@ -241,22 +255,26 @@ class Pearlescent(BRDF):
         self._rho_a = lay.density / (lay.platelet_nm * 1e-3)
         self._refl = np.ascontiguousarray(tab["R"])
         self._beta = np.ascontiguousarray(np.minimum(np.nan_to_num(beta, posinf=1e12), 1e12))
-        self._norm_ms = np.ascontiguousarray(np.sqrt(r_ms / c_ms))
-        self._diffuse = np.ascontiguousarray(sl["g"] * np.sqrt(a / (math.pi * np.maximum(1.0 - a * self.U, 1e-12))))
+        # T_top / η at each node, folded into the tables: the kernel then multiplies
+        # T(θi) T(θo) / η² in with the lookups it makes anyway.  The node at the horizon
+        # holds the limit from above (a rough top lets some grazing light in: 1 - E > 0).
+        c = np.maximum(cos_out, 1e-9)
+        w = np.stack([np.sqrt(1.0 - c * c), np.zeros(c.size), c], axis=-1)
+        t_over_eta = self.coat.refracted(w)[1] / eta
+        self._t_over_eta = np.ascontiguousarray(t_over_eta)
+        self._norm_ms = np.ascontiguousarray(np.sqrt(r_ms / c_ms) * t_over_eta[:, None])
+        self._diffuse = np.ascontiguousarray(sl["g"] * np.sqrt(a / (math.pi * np.maximum(1.0 - a * self.U, 1e-12)))
+                                             * t_over_eta[:, None])
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         step = min(wi.shape[0], CHUNK_ROWS)
         top = np.empty((step, 1))
-        eta2 = self.layer.binder_index ** 2
+        lay = self.layer
         for rows in row_chunks(wi.shape[0]):
             a, b, f = wi[rows], wo[rows], top[: rows.stop - rows.start]
             self.coat.coat._eval_rows(a, b, f)
-            a_in, t_in = self.coat.refracted(a)
-            b_in, t_out = self.coat.refracted(b)
-            _inside_rows(a_in, b_in, np.ascontiguousarray(a[:, 2]), np.ascontiguousarray(b[:, 2]),
-                         np.ascontiguousarray(t_in * t_out / eta2), f, self.alpha_ss, self.alpha_ms,
-                         self.layer.top_roughness, self.layer.binder_index, self._rho_a, self.layer.thickness_um,
-                         self._refl, self._beta, self._norm_ms, self._diffuse, out[rows])
-
+            _inside_rows(a, b, f, self.alpha_ss, self.alpha_ms, lay.top_roughness, lay.binder_index, self._rho_a,
+                         lay.thickness_um, self._refl, self._beta, self._norm_ms, self._diffuse, self._t_over_eta,
+                         out[rows])
 
 __all__ = ["Pearlescent", "kubelka_munk"]
