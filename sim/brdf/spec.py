@@ -194,14 +194,15 @@ def _pearlescent(t: _Table) -> BRDF:
     """Coated platelets in a binder (:mod:`sim.brdf.pearlescent`): the keys of
     :class:`~sim.brdf.pearlescent.params.Layer`, ``preset = "guillen-2020"`` (its values,
     which the other keys override), ``wavelengths_nm`` or ``bands = 31``; ``ground_truth =
-    true`` selects the Monte Carlo walk, with ``rays``, ``seed`` and ``kernel_deg``."""
+    true`` selects the Monte Carlo walk, with ``rays``, ``seed``, ``kernel_deg`` and
+    ``incidence_nodes``."""
     values = {key: t.get(key) for key in (*LAYER_KEYS, "preset", "wavelengths_nm", "bands") if key in t.data}
     t.used.update((*LAYER_KEYS, "preset", "wavelengths_nm", "bands"))
     truth = t.get("ground_truth", False)
     if not isinstance(truth, bool):
         raise SpecError(f"{t.path}.ground_truth", f"must be true or false; got {truth!r}")
-    walk = {key: t.get(key) for key in ("rays", "seed", "kernel_deg") if key in t.data}
-    t.used.update(("rays", "seed", "kernel_deg"))
+    walk = {key: t.get(key) for key in ("rays", "seed", "kernel_deg", "incidence_nodes") if key in t.data}
+    t.used.update(("rays", "seed", "kernel_deg", "incidence_nodes"))
     if walk and not truth:
         raise SpecError(f"{t.path}.{sorted(walk)[0]}", "applies only with ground_truth = true")
     try:

@@ -98,3 +98,19 @@ def test_reported_noise_is_the_spread_over_seeds():
     reported = PearlescentMC(rays=1 << 14, seed=0).noise(wi, wo)
     ratio = np.mean(values.std(axis=0, ddof=1)) / np.mean(reported)
     assert 0.7 < ratio < 1.4
+
+
+def test_incidence_nodes_answer_every_query_from_one_beam_per_theta():
+    """The BeamGrid of main's section 3: an isotropic layer from n beams; at a node's own
+    θi the grid agrees with the direct beam within the noise, and the top is added exactly."""
+    grid = PearlescentMC(rays=1 << 14, kernel_deg=4.0, incidence_nodes=4)  # θi nodes 0, 29.7, 59.3, 89°
+    direct = PearlescentMC(rays=1 << 14, kernel_deg=4.0)
+    t = math.radians(89.0 / 3.0)
+    wi = np.array([math.sin(t) * math.cos(1.0), math.sin(t) * math.sin(1.0), math.cos(t)])
+    wo = np.array([_up(10.0, 2.0), _up(30.0, 1.0 + math.pi), _up(50.0, 0.3)])
+    g, d = grid.eval(wi, wo), direct.eval(wi, wo)
+    sigma = direct.noise(wi, wo)
+    assert np.all(np.abs(g - d) < 4 * sigma + 0.03 * d)
+    assert grid.grid.beams == 4 and grid.noise(wi, wo).shape == (3, 3)
+    spec = _up(29.667, 1.0 + math.pi)
+    assert grid.eval(wi, spec)[0] > 10.0  # the top's sharp highlight, not smeared by the 1° grid

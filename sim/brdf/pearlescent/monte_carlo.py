@@ -30,8 +30,10 @@ Each ray draws from its own SplitMix64 stream (G. Steele et al., "Fast Splittabl
 Pseudorandom Number Generators", OOPSLA 2014) keyed by (seed, ray), so a beam is the same
 for every thread count and the same ray numbers serve every incidence (smooth in ωi).
 f_r is estimated from the exits with :func:`sim.microsurface.kernel_estimate` (a von
-Mises-Fisher kernel), as :class:`sim.brdf.microsurface.Microsurface` does; its standard
-error :meth:`PearlescentMC.noise` is the same estimator on the squared weights.  The
+Mises-Fisher kernel), as :class:`sim.brdf.microsurface.Microsurface` does, with its
+standard error (:meth:`PearlescentMC.noise`, from the sum of squared terms); with
+``incidence_nodes`` every query is answered from one beam per θi node
+(:class:`sim.brdf.beam_grid.BeamGrid`).  The
 estimate conserves energy exactly for one channel and in expectation for several (the
 kernel integrates to 1; ``conserves_energy`` says which); it is reciprocal only within its
 noise, so ``is_reciprocal`` is False.
@@ -48,6 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.brdf.base import BRDF, scalar_param
+from sim.brdf.beam_grid import BeamGrid
 from sim.brdf.lambertian import Lambertian
 from sim.brdf.layered import Layered
 from sim.brdf.pearlescent.params import Layer
@@ -253,14 +256,11 @@ def trace_layer(wi, seed, eta, alpha_top, rho_a, depth_um, sigma_a, albedo, alph
         mean_p = 0.0
         for ch in range(channels):
             mean_p += prob[ch] / channels
-        if status != 1 or mean_p <= 0.0:
-            mean_p = 1.0
-            for ch in range(channels):
-                w[ch] = 0.0
-            if status == -1:
-                lost[r] = 1
+        if status == -1:
+            lost[r] = 1
+        alive = status == 1 and mean_p > 0.0
         for ch in range(channels):
-            out_weights[r, ch] = w[ch] / mean_p
+            out_weights[r, ch] = w[ch] / mean_p if alive else 0.0
     return lost.sum()
 
 
@@ -288,6 +288,11 @@ class PearlescentMC(BRDF):
         Seed of the walks (>= 0).
     kernel_deg : float
         Angular width (1/sqrt(κ)) of the estimate's kernel in degrees, in [0.1, 30].
+    incidence_nodes : int, optional
+        Answer every query from a grid of this many beams in θi
+        (:class:`sim.brdf.beam_grid.BeamGrid`, 1° exit grid; the layer is isotropic), so a
+        table costs this many beams, not one per node; the top's own reflection is added
+        exactly, not interpolated.  Default None: one beam per distinct wi.
 
     Notes
     -----
@@ -300,7 +305,7 @@ class PearlescentMC(BRDF):
     is_reciprocal = False
 
     def __init__(self, layer: Layer | None = None, rays: int = 1 << 18, seed: int = 0, kernel_deg: float = 2.0,
-                 **params: object) -> None:
+                 incidence_nodes: int | None = None, **params: object) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ParameterError(f"seed must be a non-negative integer; got {seed!r}")
         if isinstance(rays, bool) or not isinstance(rays, (int, np.integer)) or not 256 <= rays <= 1 << 24:
@@ -318,9 +323,12 @@ class PearlescentMC(BRDF):
         self.coat = Layered(Lambertian(1.0), self.layer.binder_index, self.layer.top_roughness)
         self._beams: OrderedDict[bytes, Beam] = OrderedDict()
         self._lock = threading.Lock()
+        self.grid = None if incidence_nodes is None else BeamGrid(self, incidence_nodes)
 
     def __repr__(self) -> str:
-        return f"PearlescentMC(rays={self.rays}, seed={self.seed}, kernel_deg={self.kernel_deg:g}, layer={self.layer!r})"
+        nodes = "" if self.grid is None else f", incidence_nodes={self.grid.beams}"
+        return (f"PearlescentMC(rays={self.rays}, seed={self.seed}, kernel_deg={self.kernel_deg:g}{nodes}, "
+                f"layer={self.layer!r})")
 
     def beam(self, wi: NDArray) -> Beam:
         """The traced beam from the unit direction ``wi`` (3,) above the horizon, cached."""
@@ -342,8 +350,24 @@ class PearlescentMC(BRDF):
                 self._beams.popitem(last=False)
         return beam
 
-    def _estimate(self, wi: NDArray, wo: NDArray, out: NDArray, squared: bool) -> None:
-        """The kernel estimate (or, ``squared``, its variance) for rows (M, 3) into ``out`` (M, C)."""
+    def estimate(self, wi: NDArray, wo: NDArray) -> tuple[NDArray, NDArray]:
+        """The walk's part of f_r (1/sr, the top's own reflection left out) and its standard
+        error, both (M, C), at exits ``wo`` (M, 3) from the beam of the one incidence ``wi``
+        (3,) above the horizon (the interface :class:`sim.brdf.beam_grid.BeamGrid` reads)."""
+        b = self.beam(wi)
+        values, squares = np.empty((wo.shape[0], self.channels)), np.empty((wo.shape[0], self.channels))
+        kernel_estimate(b.dirs, b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo, dtype=np.float64),
+                        self.kappa, values, squares)
+        return values, np.sqrt(squares)
+
+    def _walk_rows(self, wi: NDArray, wo: NDArray, out: NDArray, noise: bool) -> None:
+        """The walk's estimate (or its standard error) at rows (M, 3) into ``out`` (M, C)."""
+        if self.grid is not None:
+            if noise:
+                out[...] = self.grid.noise(wi, wo)
+            else:
+                self.grid.eval_rows(wi, wo, out)
+            return
         out[...] = 0.0
         up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
         if not np.any(up):
@@ -351,40 +375,26 @@ class PearlescentMC(BRDF):
         incidences, which = np.unique(wi[up], axis=0, return_inverse=True)
         which = which.reshape(-1)
         rows = np.flatnonzero(up)
-        for k, incidence in enumerate(incidences):
+        for k, incidence in enumerate(incidences):  # one beam per distinct incidence
             mine = rows[which == k]
-            b = self.beam(incidence)
-            values = np.empty((mine.size, self.channels))
-            if squared:
-                kernel_estimate(b.dirs, b.weights * b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo[mine]),
-                                2.0 * self.kappa, values)
-                c1 = self.kappa / (2.0 * math.pi * -math.expm1(-2.0 * self.kappa))
-                c2 = 2.0 * self.kappa / (2.0 * math.pi * -math.expm1(-4.0 * self.kappa))
-                values *= c1 * c1 / c2 / (self.rays * wo[mine, 2:3])
-            else:
-                kernel_estimate(b.dirs, b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo[mine]),
-                                self.kappa, values)
-            out[mine] = values
+            out[mine] = self.estimate(incidence, wo[mine])[1 if noise else 0]
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
         top = np.empty((wi.shape[0], 1))
         self.coat.coat._eval_rows(wi, wo, top)
-        self._estimate(wi, wo, out, squared=False)
+        self._walk_rows(wi, wo, out, noise=False)
         out += top
 
     def noise(self, wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
         """Standard error of :meth:`eval` (1/sr), ``(..., 3), (..., 3) -> (..., C)``: the
-        kernel estimate's spread over the rays, sqrt(Σ (w K)²) / (N cos θo)."""
+        kernel estimate's spread over the rays (:func:`sim.microsurface.kernel_estimate`)."""
         from sim.brdf.base import as_directions, eval_pairs
 
-        def rows(a: NDArray, b: NDArray, out: NDArray) -> None:
-            self._estimate(a, b, out, squared=True)
-            np.sqrt(out, out=out)
-
-        return eval_pairs(rows, as_directions(wi, "wi"), as_directions(wo, "wo"), self.channels)
+        return eval_pairs(lambda a, b, out: self._walk_rows(a, b, out, noise=True),
+                          as_directions(wi, "wi"), as_directions(wo, "wo"), self.channels)
 
     def lost_fraction(self, wi: NDArray) -> float:
-        """The fraction of the beam from ``wi`` (3,) that was lost (not absorbed, not out)."""
+        """The fraction of the beam from ``wi`` (3,) that was lost (neither absorbed nor out)."""
         return self.beam(np.asarray(wi, dtype=np.float64)).lost / self.rays
 
 
