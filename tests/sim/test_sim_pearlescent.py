@@ -153,8 +153,9 @@ def test_bad_parameters_name_the_key(key, value):
 
 
 def test_bad_directions(seed_model):
-    with pytest.raises(DirectionError):
-        seed_model.eval([0.0, 0.0, 2.0], _up(10))
+    for bad in ([0.0, 0.0, 2.0], [math.nan, 0.0, 1.0], [0.0, math.inf, 1.0]):
+        with pytest.raises(DirectionError):
+            seed_model.eval(bad, _up(10))
     with pytest.raises(ParameterError, match="unknown pearlescent preset"):
         Layer.from_preset("nacre")
 
