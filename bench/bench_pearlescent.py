@@ -17,7 +17,8 @@ same for every incidence).  Printed per point:
   floor under which a difference means nothing);
 * ``albedo``: the largest difference of the directional albedo of the light from below
   (∫ f cos θo dωo, from the same exits) over the incidences and channels;
-* ``worst θi``: the incidence with the largest ``rmse below``.
+* ``worst θi``: the incidence with the largest ``rmse below`` (and, for the seed pigment,
+  that error at each incidence).
 
 Then the speeds: the fast model's evaluations per second on 2**20 random pairs, the
 ground truth's seconds per beam and its evaluations per second on cached beams.
@@ -86,6 +87,7 @@ def compare(layer: Layer, rays: int, exits: int, kernel: float) -> dict[str, flo
         "noise": cosine_weighted_rel_rmse(ref_b_all, ref_b_all + np.concatenate(noise), ci) if np.any(ref_b_all) else 0.0,
         "albedo": albedo_gap,
         "worst": INCIDENCES_DEG[int(np.argmax(per_theta))],
+        "per_theta": per_theta,
     }
 
 
@@ -126,11 +128,15 @@ def main() -> None:
     print(f"fast model vs ground truth: {args.rays} rays a beam, kernel {args.kernel:g}°, {args.exits} exits x "
           f"{len(INCIDENCES_DEG)} incidences {INCIDENCES_DEG}")
     print(f"{'point':30s} {'rmse f':>8s} {'rmse below':>11s} {'noise':>7s} {'albedo':>7s} {'worst θi':>9s} {'wall s':>7s}")
+    seed_per_theta = None
     for name, overrides in POINTS:
         start = time.perf_counter()
         r = compare(Layer.from_preset("guillen-2020", **overrides), args.rays, args.exits, args.kernel)
+        seed_per_theta = seed_per_theta or r["per_theta"]
         print(f"{name:30s} {r['rmse f']:8.3f} {r['rmse below']:11.3f} {r['noise']:7.3f} {r['albedo']:7.4f} "
               f"{r['worst']:8.0f}° {time.perf_counter() - start:7.1f}")
+    print("seed pigment, rmse below per incidence: "
+          + ", ".join(f"{t:g}°: {e:.3f}" for t, e in zip(INCIDENCES_DEG, seed_per_theta)))
     s = speeds(args.rays, args.kernel)
     print(f"\nspeed (RGB, seed pigment): fast {s['fast'] / 1e6:.2f} M evals/s (a GGX dielectric microfacet: "
           f"{s['ggx'] / 1e6:.2f} M evals/s); ground truth {s['beam']:.2f} s a beam "
