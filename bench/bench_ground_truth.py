@@ -1,6 +1,8 @@
-"""A MERL-layout table of the ray-traced microsurface from one beam per incidence (issue 15 sec. 3).
+"""A MERL-layout table of a Monte Carlo ground truth from one beam per incidence (issue 15 sec. 3).
 
-``Microsurface(incidence_nodes=90)`` traces 90 beams (θi every 1°, φi = 0: the surface's
+``--model microsurface`` (default; the ray-traced heightfield) or ``--model pearlescent``
+(the seed pigment's random walk, :class:`sim.brdf.pearlescent.PearlescentMC`), built with
+``incidence_nodes=90``: it traces 90 beams (θi every 1°, φi = 0: the surface's
 statistics are isotropic) and estimates each on a 1° grid of exit directions, Δφ and -Δφ
 folded together (:class:`sim.brdf.beam_grid.BeamGrid`).  The MERL table (90 × 90 × 180
 nodes, the reciprocity fold assumed: the physical BRDF is reciprocal, the estimate only
@@ -15,7 +17,7 @@ within its noise) is then interpolated from that grid.  Printed, for each ray co
 * the per-node alternative's cost: one beam per node, projected from the measured time of
   a beam.
 
-Run: ``.venv/bin/python bench/bench_ground_truth.py [--rays 65536 262144]``.
+Run: ``.venv/bin/python bench/bench_ground_truth.py [--model pearlescent] [--rays 65536 524288]``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,16 @@ from tables.param import halfdiff3
 SURFACE = {"rms_slope": 0.3, "correlation": 3.0, "size": 512, "seed": 0}
 
 
+def make(model: str, rays: int, incidence_nodes: int | None = None):
+    """The ground truth of ``model`` at ``rays`` rays per beam (gridded if ``incidence_nodes``)."""
+    if model == "pearlescent":
+        from sim.brdf import from_spec
+
+        spec = {"model": "pearlescent", "ground_truth": True, "rays": rays}
+        return from_spec(spec | ({"incidence_nodes": incidence_nodes} if incidence_nodes else {}))
+    return Microsurface(**SURFACE, rays=rays, incidence_nodes=incidence_nodes)
+
+
 def cell_noise(sample: Microsurface, table: tables.Table) -> float:
     """Cosine-weighted relative standard error over the table's valid cells."""
     wi, wo = table.param.directions(table.param.node_coords())
@@ -46,6 +58,7 @@ def cell_noise(sample: Microsurface, table: tables.Table) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model", choices=("microsurface", "pearlescent"), default="microsurface")
     ap.add_argument("--rays", type=int, nargs="+", default=[65536, 524288])
     ap.add_argument("--pairs", type=int, default=300)
     args = ap.parse_args()
@@ -53,7 +66,7 @@ def main() -> None:
     print("| rays per beam | beams | beams s | table s | noise per cell | table vs sample | per-node cost, projected |")
     print("|---|---|---|---|---|---|---|")
     for rays in args.rays:
-        sample = Microsurface(**SURFACE, rays=rays, incidence_nodes=90)
+        sample = make(args.model, rays, 90)
         start = time.perf_counter()
         sample.grid.build()
         beams_s = time.perf_counter() - start
@@ -61,7 +74,7 @@ def main() -> None:
         table = tables.Table.from_brdf(sample, halfdiff3(), assume=("reciprocal",))
         table_s = time.perf_counter() - start
         noise = cell_noise(sample, table)
-        direct = Microsurface(**SURFACE, rays=rays)
+        direct = make(args.model, rays)
         start = time.perf_counter()
         f_direct = direct.eval(wi[:50], wo[:50])
         per_beam = (time.perf_counter() - start) / 50
