@@ -6,6 +6,7 @@ import os
 import pathlib
 import runpy
 import shutil
+import subprocess
 import sys
 
 import numpy as np
@@ -154,3 +155,13 @@ def test_every_mock_example_runs_end_to_end(path, tmp_path, capsys):
     group = next(g for g in ("tables", "warped", "ndf", "refined") if f"/{g}/measured: " in out)
     valid = int(out.split(f"/{group}/measured: ")[1].split()[0])
     assert valid > 0 and "error vs truth" in out
+
+
+def test_the_pearlescent_render_example_shows_the_colour_shift(tmp_path):
+    out = subprocess.run([sys.executable, str(EXAMPLES / "render_pearlescent.py"), str(tmp_path), "--size", "48"],
+                         capture_output=True, text=True, check=True).stdout
+    rows = [line for line in out.splitlines() if "chromaticity" in line]
+    blues = [float(r.split("[")[1].split("]")[0].split()[2]) for r in rows]
+    assert len(blues) == 4 and blues[0] > blues[2] + 0.03  # the highlight's colour moves with the angle
+    for name in ("point_light_0deg.exr", "environment.exr", "pearlescent.png"):
+        assert (tmp_path / name).stat().st_size > 0
