@@ -9,6 +9,11 @@ scheduler address for a real one).  Only this process writes: finished chunks st
 memory stays a few chunks whatever the table's size.  A killed run resumes from the chunks
 it wrote; a worker that dies mid-task has its task rerun by Dask.
 
+A Monte Carlo sample answered from a beam grid (``incidence_nodes``: one beam per θi,
+:class:`sim.brdf.beam_grid.BeamGrid`) is traced one task per beam; the grid is then filled
+in this process and the chunks are looked up here, so a MERL-layout table costs its
+beams, spread over the cluster, and not one beam per node.
+
 Every chunk is a pure function of the sample spec and its slices, so the table is the same,
 bit for bit, as :meth:`tables.Table.from_brdf` and as any other run, whatever the number of
 workers and the order in which they finish.  Layouts and the node counts a resolution
@@ -246,6 +251,9 @@ def tabulate(spec: Mapping[str, Any], layout: str, resolution_deg: float, out: s
         try:
             todo = build.pending()
             run_id = uuid.uuid4().hex[:8]  # a rerun on the same cluster never meets a cancelled task
+            if todo and not serial and _beam_grid(brdf) is not None:
+                _trace_beams(run, spec_json, brdf, f"tabulate-{key[:12]}-{run_id}", progress)
+                run = _run_here  # the grid is here now: its lookups cost less than shipping it
             tasks = [(f"tabulate-{key[:12]}-{run_id}-{k}", (spec_json, param, k, *build.chunks[k], dtype))
                      for k in todo]
             with _bar(len(build.chunks), int(build.done.sum()), progress) as bar:
@@ -297,11 +305,42 @@ def _checked_sample(spec_json: str) -> Any:
         raise TabulateError(str(exc)) from None
 
 
-def _bar(total: int, initial: int, enabled: bool) -> Any:
+def _bar(total: int, initial: int, enabled: bool, unit: str = "chunk") -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, unit="chunk", desc="tabulate", disable=not enabled,
+    return tqdm(total=total, initial=initial, unit=unit, desc="tabulate", disable=not enabled,
                 dynamic_ncols=True, smoothing=0.1)
+
+
+def _beam_grid(brdf: Any) -> Any:
+    """The :class:`sim.brdf.beam_grid.BeamGrid` a Monte Carlo sample answers from, if unbuilt."""
+    grid = getattr(brdf, "grid", None)
+    return grid if grid is not None and hasattr(grid, "incidence") and not grid.built else None
+
+
+def trace_incidence(spec_json: str, k: int) -> tuple[int, NDArray, NDArray]:
+    """One task: the beam grid's slab of incidence node ``k`` (values and standard errors)."""
+    return (k, *_sample(spec_json).grid.incidence(k))
+
+
+def _trace_beams(run: Callable, spec_json: str, brdf: Any, prefix: str, progress: bool) -> None:
+    """Trace a gridded Monte Carlo sample's beams one task each, and fill its grid here."""
+    grid = brdf.grid
+    slabs: list[Any] = [None] * grid.beams
+
+    def keep(k: int, values: NDArray, noise: NDArray) -> None:
+        slabs[k] = (values, noise)
+        bar.update()
+
+    with _bar(grid.beams, 0, progress, "beams") as bar:
+        run([(f"{prefix}-beam-{k}", (spec_json, k)) for k in range(grid.beams)], keep, trace_incidence)
+    grid.fill(slabs)
+
+
+def _run_here(tasks: list[tuple[str, tuple]], write: Callable, fn: Callable = evaluate_chunk) -> None:
+    """Evaluate ``tasks`` in this process, in order."""
+    for _, args in tasks:
+        write(*fn(*args))
 
 
 @contextlib.contextmanager
@@ -309,11 +348,7 @@ def _runner(serial: bool, scheduler: Any, workers: int | None, window: int | Non
     """(label, run) where ``run(tasks, write, fn=evaluate_chunk)`` evaluates ``tasks``
     ((key, args) of ``fn``) and calls ``write(*result)`` as each result lands."""
     if serial:
-        def run_here(tasks: list[tuple[str, tuple]], write: Callable, fn: Callable = evaluate_chunk) -> None:
-            for _, args in tasks:
-                write(*fn(*args))
-
-        yield "serial (this process)", run_here
+        yield "serial (this process)", _run_here
         return
     from gonio.cluster import dask_client, describe
 

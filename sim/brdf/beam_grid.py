@@ -77,26 +77,49 @@ class BeamGrid:
         t, p = np.meshgrid(self.theta_o, phi, indexing="ij")
         return np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1)
 
+    def incidence(self, k: int) -> tuple[NDArray, NDArray]:
+        """The grid's slab of incidence node ``k``: values and standard errors, both
+        (n_θo, n_Δφ, C), from one beam (Δφ and -Δφ folded).  Independent of every other
+        slab, so a cluster can trace the beams one task each (:meth:`fill`)."""
+        t = self.theta_i[int(k)]
+        wo = self._exit_directions()
+        n_phi, channels = self.phi.size, self.sample.channels
+        f, err = self.sample.estimate(np.array([math.sin(t), 0.0, math.cos(t)]), wo.reshape(-1, 3))
+        f, err = f.reshape(wo.shape[:2] + (channels,)), err.reshape(wo.shape[:2] + (channels,))
+        mirror = np.concatenate([f[:, :1], f[:, -1:n_phi - 1:-1], f[:, n_phi - 1:n_phi]], axis=1)
+        mirror_err = np.concatenate([err[:, :1], err[:, -1:n_phi - 1:-1], err[:, n_phi - 1:n_phi]], axis=1)
+        noise = 0.5 * np.sqrt(err[:, :n_phi] ** 2 + mirror_err ** 2)
+        noise[:, [0, n_phi - 1]] = err[:, [0, n_phi - 1]]  # Δφ = 0, π: their own mirror
+        return 0.5 * (f[:, :n_phi] + mirror), noise
+
+    def fill(self, slabs: list[tuple[NDArray, NDArray]]) -> None:
+        """Take the slabs of every incidence node, in order (as :meth:`incidence` gives them).
+
+        Raises
+        ------
+        ParameterError
+            Not one slab per node, or slabs of the wrong shape.
+        """
+        shape = (self.theta_o.size, self.phi.size, self.sample.channels)
+        if len(slabs) != self.theta_i.size or any(v.shape != shape or e.shape != shape for v, e in slabs):
+            raise ParameterError(f"fill needs {self.theta_i.size} slabs of shape {shape}")
+        with self._lock:
+            self._values = np.stack([v for v, _ in slabs])
+            self._noise = np.stack([e for _, e in slabs])
+
+    @property
+    def built(self) -> bool:
+        """True once every beam is traced (by :meth:`build` or :meth:`fill`)."""
+        return self._values is not None
+
     def build(self) -> None:
         """Trace every beam and estimate the grid (once; later calls return at once)."""
-        with self._lock:
-            if self._values is not None:
-                return
-            wo = self._exit_directions()
-            n_phi = self.phi.size
-            channels = self.sample.channels
-            values = np.empty((self.theta_i.size, self.theta_o.size, n_phi, channels))
-            noise = np.empty_like(values)
-            for k, t in enumerate(self.theta_i):
-                wi = np.array([math.sin(t), 0.0, math.cos(t)])
-                f, err = self.sample.estimate(wi, wo.reshape(-1, 3))
-                f, err = f.reshape(wo.shape[:2] + (channels,)), err.reshape(wo.shape[:2] + (channels,))
-                mirror = np.concatenate([f[:, :1], f[:, -1:n_phi - 1:-1], f[:, n_phi - 1:n_phi]], axis=1)
-                mirror_err = np.concatenate([err[:, :1], err[:, -1:n_phi - 1:-1], err[:, n_phi - 1:n_phi]], axis=1)
-                values[k] = 0.5 * (f[:, :n_phi] + mirror)
-                noise[k] = 0.5 * np.sqrt(err[:, :n_phi] ** 2 + mirror_err ** 2)
-                noise[k][:, [0, n_phi - 1]] = err[:, [0, n_phi - 1]]  # Δφ = 0, π: their own mirror
-            self._values, self._noise = values, noise
+        if self._values is None:
+            slabs = [self.incidence(k) for k in range(self.theta_i.size)]
+            with self._lock:
+                if self._values is None:
+                    self._values = np.stack([v for v, _ in slabs])
+                    self._noise = np.stack([e for _, e in slabs])
 
     def _lookup(self, grid: NDArray, wi: NDArray, wo: NDArray) -> NDArray:
         """Trilinear interpolation of ``grid`` at rows (M, 3) of (wi, wo), both above the horizon."""

@@ -177,3 +177,11 @@ def test_warped_refuses_grid_only_options(tmp_path, capsys):
     assert "apply to the grid layouts" in capsys.readouterr().err
     with pytest.raises(TabulateError, match="divide 90"):
         tabulate(GOLD, "warped", 7, tmp_path / "x.h5", serial=True, progress=False)
+
+
+def test_a_beam_grid_is_traced_one_task_per_beam_and_equals_serial(tmp_path, client):
+    spec = {"model": "microsurface", "rms_slope": 0.3, "size": 64, "rays": 1024, "incidence_nodes": 4}
+    serial = tabulate(spec, "halfdiff3u", 15, tmp_path / "s.h5", serial=True, progress=False)
+    dist = tabulate(spec, "halfdiff3u", 15, tmp_path / "d.h5", scheduler=client, progress=False)
+    for a, b in zip(_values(serial.path), _values(dist.path)):
+        np.testing.assert_array_equal(a, b)
