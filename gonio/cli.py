@@ -15,7 +15,7 @@ from typing import Sequence
 from gonio.errors import GonioError, UsageError
 
 #: Subcommand modules, in the order ``gonio --help`` lists them.
-COMMAND_MODULES = ("demo", "run", "info", "query", "export", "check", "study", "tabulate", "mock")
+COMMAND_MODULES = ("demo", "run", "info", "query", "export", "report", "check", "study", "tabulate", "mock")
 
 
 def build_parser() -> argparse.ArgumentParser:

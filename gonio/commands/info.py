@@ -82,12 +82,18 @@ def _other_lines(path: str) -> list[str]:
     return lines
 
 
-def run(args: argparse.Namespace) -> int:
+def info_lines(path: str) -> list[str]:
+    """The lines ``gonio info`` prints for ``path`` (also the facts of ``gonio report``).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    """
     import numpy as np
 
     import tables
 
-    path = args.file
     if not os.path.exists(path):
         raise FileNotFoundError(f"no such file: {path}")
     lines = [f"file            {path} ({os.path.getsize(path):,} bytes)"]
@@ -98,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
         shape = "x".join(str(n) for n in t.param.shape)
         lines.append(f"table {name:9s} {t.param.kind} {shape}, {t.channels} channel(s), "
                      f"{int(mask.sum())} of {mask.size} cells valid, method {t.method}")
-    lines += _other_lines(path)
-    print("\n".join(lines))
+    return lines + _other_lines(path)
+
+
+def run(args: argparse.Namespace) -> int:
+    print("\n".join(info_lines(args.file)))
     return 0
