@@ -64,4 +64,5 @@ def run(args: argparse.Namespace) -> int:
           f"(GGX, gold) into {campaign.output}", flush=True)
     summary = run_campaign(campaign, progress=not args.no_progress, stream=sys.stderr)
     print(summary.format())  # its "preview" line names the EXR
+    print(f"report          gonio report {campaign.output} --out {out / 'demo_report.html'}")
     return 0

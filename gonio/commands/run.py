@@ -32,4 +32,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
     summary = run_campaign(campaign, resume=args.resume, progress=not args.no_progress, stream=sys.stderr)
     print(summary.format(), flush=True)
+    if not summary.paused:
+        print(f"report          gonio report {campaign.output}", flush=True)
     return 130 if summary.paused else 0

@@ -3,7 +3,7 @@
 
 Sweeps acquisition resolution, plan kind (full, reduced, adaptive, scene), integration time,
 codec and interpolation method for one sample and writes ``study.csv``, ``study.md``,
-``error_vs_instrument_time.png`` and ``error_vs_bytes.png`` (Pareto fronts marked) into DIR.
+``error_vs_instrument_time.png``, ``error_vs_bytes.png`` (Pareto fronts marked) and ``report.html`` into DIR.
 
 SAMPLE is a preset (gold-ggx, lambertian, alum-bronze, clear-coat or any Lafortune preset name), the
 name of an RGL material in shared/data/measured/rgl (e.g. colodur_napoli_4f_rgb), a .bsdf

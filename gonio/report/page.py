@@ -134,7 +134,10 @@ def build_page(path: str, truth: str | None = None) -> str:
               f"<p class='note'>No θh x θd slice: the table's layout is "
               f"{html.escape(str(getattr(getattr(table, 'param', None), 'kind', type(table).__name__)))}.</p>")
     images += _selectable("hemis", figures.hemispheres(table), "hemisphere seen from the incident direction")
-    renders = "".join(f"<div>{_img(b64, label)}</div>" for label, b64 in figures.renders(table, truth_brdf))
+    panels = "table, truth and their relative error |table - truth| / truth" if truth_brdf is not None else \
+        "table (no truth known: no error image)"
+    renders = "".join(f"<figure>{_img(b64, label)}<figcaption>{html.escape(label)}: {panels}</figcaption></figure>"
+                      for label, b64 in figures.renders(table, truth_brdf))
     sections = [
         ("campaign", "Campaign facts",
          "<p class='note'>The lines of <code>gonio info</code>:</p>" + _facts_table(info_rows(facts.info))

@@ -172,7 +172,7 @@ def plot(rows: Sequence[Mapping[str, Any]], path: pathlib.Path, x: str, group: s
 def write_artefacts(rows: list[dict[str, Any]], out: pathlib.Path, spec: Mapping[str, Any],
                     wall_s: float) -> dict[str, pathlib.Path]:
     """Mark the fronts and write ``study.csv``, ``study.md``, the two PNGs and ``study_spec.json``
-    (the spec as run, with its wall time) into ``out``."""
+    (the spec as run, with its wall time) into ``out``, and ``report.html`` (:mod:`gonio.report`)."""
     out.mkdir(parents=True, exist_ok=True)
     mark_fronts(rows)
     files = {"csv": out / "study.csv", "markdown": out / "study.md",
@@ -185,6 +185,9 @@ def write_artefacts(rows: list[dict[str, Any]], out: pathlib.Path, spec: Mapping
     plot(rows, files["time_png"], "instrument_h", "plan", "pareto_time", "instrument time (h)",
          f"{label}: error vs instrument time")
     plot(rows, files["bytes_png"], "bytes", "codec", "pareto_bytes", "stored bytes", f"{label}: error vs bytes")
+    from gonio.report import write_study_report  # the Pareto plots and table as one HTML page
+
+    files["report"] = write_study_report(out)
     return files
 
 
