@@ -35,8 +35,9 @@ class Facts:
         The lines ``gonio info`` prints for it.
     rows : list of (str, str)
         Further facts (key, value): wall time, motion time, cells, the error.
-    table : object
-        The table the page draws (a gridded, refined or warped table: a BRDF).
+    table : object or None
+        The table the page draws (a gridded, refined or warped table: a BRDF), None if the
+        file holds none (a log only, or a recovered NDF).
     table_name : str
         Its name in the file.
     truth : object or None
@@ -132,12 +133,16 @@ def load(path: str, truth: str | None = None) -> Facts:
     """The facts of ``path`` (any error from the readers propagates; see :mod:`gonio.report.page`)."""
     from gonio.commands.info import info_lines
     from gonio.commands.query import pick_table
+    from gonio.errors import UsageError
     from gonio.samples import sample_from_spec
     from tables.store import FLAG_CALIBRATION
 
     info = info_lines(path)
-    table = pick_table(path, None)
-    facts = Facts(path, info, table, str(getattr(table, "name", "") or "(unnamed)"))
+    try:
+        table = pick_table(path, None)
+    except UsageError:  # a log only (paused, or a retro_ndf plan's recovered NDF): facts, no figures
+        table = None
+    facts = Facts(path, info, table, str(getattr(table, "name", "") or "(unnamed)") if table is not None else "")
     logged = campaign_spec(path) if path.endswith((".h5", ".hdf5")) else None
     spec = logged if logged is not None else (getattr(table, "provenance", None) or {}).get("campaign")
     if logged is not None:
@@ -149,6 +154,9 @@ def load(path: str, truth: str | None = None) -> Facts:
                        ("wall time", f"{wall:.1f} s from the first logged reading to the last (the campaign's whole "
                                      "wall time, with gridding and the error, is printed by gonio run, not stored)"),
                        ("motion time", f"{_motion_s(logged, rows):.1f} s (the logged poses in order, mock stage model)")]
+    if table is None:
+        facts.rows.append(("table", "none: the file holds no BRDF table (gonio info lists what it holds)"))
+        return facts
     facts.rows.append(_cells(table))
     sample = parse_truth(truth) if truth else (spec or {}).get("sample")
     if sample:

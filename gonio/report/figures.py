@@ -91,12 +91,13 @@ def lobes(table: Any, truth: Any, readings: Any = None, theta_i_deg: Sequence[fl
         top = float(pos.max()) if len(pos) else 1.0
         log = len(pos) and top / float(pos.min()) > LOG_RANGE
         for (label, v), style in zip(curves.items(), ("-", "--")):
-            ax.plot(-theta_o, np.maximum(v, top * 1e-4) if log else v, style, label=label)
+            ax.plot(theta_o, np.maximum(v, top * 1e-4) if log else v, style, label=label)
         if len(t_read):
-            ax.plot(-t_read, np.maximum(v_read, top * 1e-4) if log else v_read, "k.", label="readings")
+            ax.plot(t_read, np.maximum(v_read, top * 1e-4) if log else v_read, "k.", label="readings")
         if log:
             ax.set_rscale("log")
             ax.set_rlim(top * 1e-4, top * 1.5)
+        ax.tick_params(axis="y", labelsize=6)
         ax.set_title(f"θi = {deg:g}°: f_r·cosθo (1/sr){', log scale' if log else ''}", fontsize=9)
         ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.25), fontsize=7, ncol=3)
         out.append(png(fig))
@@ -182,12 +183,16 @@ def _tone(img: NDArray, scale: float) -> NDArray:
 
 def renders(table: Any, truth: Any, size: int = 96, env_size: int = 48) -> list[tuple[str, str]]:
     """(label, PNG) per light: table, truth (if known) and the relative error |t - r| / r."""
-    from tables.render import render_environment, render_point_light
+    from tables.render import default_environment, render_environment, render_point_light
 
     plt = _pyplot()
     out = []
-    for label, draw in (("point light", lambda b: render_point_light(b, size)),
-                        ("environment", lambda b: render_environment(b, size=env_size))):
+    sky = default_environment()
+
+    def lit(b: Any) -> NDArray:  # the sky in the BRDF's channels (its grey level unless RGB)
+        return render_environment(b, sky if b.channels == 3 else sky.mean(axis=-1, keepdims=True), env_size)
+
+    for label, draw in (("point light", lambda b: render_point_light(b, size)), ("environment", lit)):
         imgs = {"table": draw(table)}
         if truth is not None:
             imgs["truth (the sample)"] = draw(truth)

@@ -128,6 +128,13 @@ def build_page(path: str, truth: str | None = None) -> str:
         raise ReportError(path, f"{type(exc).__name__}: {exc}") from exc
     table, truth_brdf = facts.table, facts.truth
     truth_note = f"<p class='note'>Truth: {html.escape(facts.truth_label)}.</p>"
+    facts_html = ("<p class='note'>The lines of <code>gonio info</code>:</p>" + _facts_table(info_rows(facts.info))
+                  + "<p class='note'>And what the report adds:</p>" + _facts_table(facts.rows) + truth_note)
+    if table is None:
+        none = "<p class='note'>Nothing to draw: the file holds no BRDF table.</p>"
+        return _page(f"gonio report: {os.path.basename(path)}",
+                     [("campaign", "Campaign facts", facts_html), ("lobes", "Lobes", none),
+                      ("images", "Images", none), ("renders", "Renders", none)])
     lobes = "".join(_img(b64, "lobe") for b64 in figures.lobes(table, truth_brdf, facts.readings))
     slices = figures.halfdiff_slices(table)
     images = (_selectable("slices", slices, "θh x θd slice at") if slices else
@@ -139,12 +146,11 @@ def build_page(path: str, truth: str | None = None) -> str:
     renders = "".join(f"<figure>{_img(b64, label)}<figcaption>{html.escape(label)}: {panels}</figcaption></figure>"
                       for label, b64 in figures.renders(table, truth_brdf))
     sections = [
-        ("campaign", "Campaign facts",
-         "<p class='note'>The lines of <code>gonio info</code>:</p>" + _facts_table(info_rows(facts.info))
-         + "<p class='note'>And what the report adds:</p>" + _facts_table(facts.rows) + truth_note),
+        ("campaign", "Campaign facts", facts_html),
         ("lobes", "Lobes",
          f"<p class='note'>f_r·cosθo (1/sr) in the plane of incidence of table {html.escape(facts.table_name)} "
-         "(mean over channels); θo to the right is away from the light.</p>"
+         "(mean over channels). The light is on the left (θo > 0, φo = 0°); the mirror direction is on the "
+         "right (θo < 0 is φo = 180°).</p>"
          f"<div class='row'>{lobes}</div>"),
         ("images", "Images", images),
         ("renders", "Renders",
