@@ -36,7 +36,7 @@ h1 { font-size: 1.4em; } h2 { border-bottom: 1px solid #bbb; margin-top: 1.6em; 
 table.facts td { padding: 0.1em 0.8em 0.1em 0; vertical-align: top; font-family: monospace; }
 table.facts td:first-child { white-space: nowrap; color: #555; }
 .row { display: flex; flex-wrap: wrap; gap: 0.6em; } img { max-width: 100%; }
-nav a { margin-right: 1em; } .note { color: #555; font-size: 0.9em; }
+.lobes img { width: 24%; } nav a { margin-right: 1em; } .note { color: #555; font-size: 0.9em; }
 """
 
 
@@ -140,7 +140,9 @@ def build_page(path: str, truth: str | None = None) -> str:
     images = (_selectable("slices", slices, "θh x θd slice at") if slices else
               f"<p class='note'>No θh x θd slice: the table's layout is "
               f"{html.escape(str(getattr(getattr(table, 'param', None), 'kind', type(table).__name__)))}.</p>")
-    images += _selectable("hemis", figures.hemispheres(table), "hemisphere seen from the incident direction")
+    images = (f"<div class='row'><div>{images}</div><div>"
+              f"{_selectable('hemis', figures.hemispheres(table), 'hemisphere seen from the incident direction')}"
+              "</div></div>")
     panels = "table, truth and their relative error |table - truth| / truth" if truth_brdf is not None else \
         "table (no truth known: no error image)"
     renders = "".join(f"<figure>{_img(b64, label)}<figcaption>{html.escape(label)}: {panels}</figcaption></figure>"
@@ -151,7 +153,7 @@ def build_page(path: str, truth: str | None = None) -> str:
          f"<p class='note'>f_r·cosθo (1/sr) in the plane of incidence of table {html.escape(facts.table_name)} "
          "(mean over channels). The light is on the left (θo > 0, φo = 0°); the mirror direction is on the "
          "right (θo < 0 is φo = 180°).</p>"
-         f"<div class='row'>{lobes}</div>"),
+         f"<div class='row lobes'>{lobes}</div>"),
         ("images", "Images", images),
         ("renders", "Renders",
          "<p class='note'>A unit sphere seen from +z under a point light at (2, 2, 3) and under the procedural "
