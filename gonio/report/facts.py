@@ -105,16 +105,18 @@ def parse_truth(text: str) -> dict[str, Any]:
 
 
 def _cells(table: Any) -> tuple[str, str]:
-    """("cells", "<valid> of <n> valid, <filled> filled") for any kind of table."""
+    """("cells measured/filled", what the table records of them) for any kind of table."""
+    key = "cells measured/filled"
     if hasattr(table, "counts"):  # refined
         c = table.counts()
-        return "cells measured/filled", f"{c['measured']} measured, {c['filled']} filled of {c['nodes']} nodes"
-    if hasattr(table, "filled") and hasattr(table, "valid"):  # warped
-        return ("cells measured/filled", f"{int(np.sum(table.valid)) - int(np.sum(table.filled))} measured, "
-                f"{int(np.sum(table.filled))} filled of {np.size(table.valid)} nodes")
+        return key, f"{c['measured']} measured, {c['filled']} filled of {c['nodes']} nodes"
+    if hasattr(table, "filled") and hasattr(table, "valid"):  # warped: valid (measured) and filled are disjoint
+        return key, (f"{int(np.sum(table.valid))} measured, {int(np.sum(table.filled))} filled of "
+                     f"{np.size(table.valid)} nodes (the rest below the horizon)")
     mask = np.asarray(table.mask)
-    return "cells measured/filled", f"{int(mask.sum())} measured, 0 filled, {mask.size - int(mask.sum())} empty " \
-                                    f"of {mask.size} cells"
+    valid = int(mask.sum())
+    return key, (f"{valid} valid, {mask.size - valid} empty (no reading: blind or not planned) of {mask.size} "
+                 "cells; a gridded table does not record which valid cells were filled from a neighbour")
 
 
 def _motion_s(spec: Mapping[str, Any], readings: Any) -> float:
@@ -135,6 +137,7 @@ def load(path: str, truth: str | None = None) -> Facts:
     from gonio.commands.query import pick_table
     from gonio.errors import UsageError
     from gonio.samples import sample_from_spec
+    from sim.errors import SpecError
     from tables.store import FLAG_CALIBRATION
 
     info = info_lines(path)
@@ -160,7 +163,12 @@ def load(path: str, truth: str | None = None) -> Facts:
     facts.rows.append(_cells(table))
     sample = parse_truth(truth) if truth else (spec or {}).get("sample")
     if sample:
-        facts.truth = sample_from_spec(sample, os.path.dirname(os.path.abspath(path)))
+        try:
+            facts.truth = sample_from_spec(sample, os.path.dirname(os.path.abspath(path)))
+        except SpecError as exc:
+            if truth:  # the user's spec: bad usage, not a bad file
+                raise UsageError(f"--truth: {exc}") from None
+            raise
         facts.truth_label = "--truth " + json.dumps(sample, sort_keys=True) if truth else \
             "the campaign's sample " + json.dumps(sample, sort_keys=True)
         from tables.metrics import compare

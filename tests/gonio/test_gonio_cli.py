@@ -155,6 +155,10 @@ def test_every_mock_example_runs_end_to_end(path, tmp_path, capsys):
     group = next(g for g in ("tables", "warped", "ndf", "refined") if f"/{g}/measured: " in out)
     valid = int(out.split(f"/{group}/measured: ")[1].split()[0])
     assert valid > 0 and "error vs truth" in out
+    command = out.splitlines()[-1].split(None, 1)[1]  # the report command gonio run printed
+    assert command == f"gonio report {tmp_path / path.with_suffix('.h5').name}"
+    assert main(command.split()[1:]) == 0
+    assert "<h2>Renders</h2>" in (tmp_path / f"{path.stem}_report.html").read_text()
 
 
 def test_the_pearlescent_render_example_shows_the_colour_shift(tmp_path):

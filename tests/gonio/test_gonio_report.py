@@ -125,6 +125,8 @@ def test_bad_truth_is_a_usage_error(demo, tmp_path, capsys):
     h5, _ = demo
     assert main(["report", str(h5), "--out", str(tmp_path / "p.html"), "--truth", "{not json"]) == 2
     assert "--truth" in capsys.readouterr().err and not (tmp_path / "p.html").exists()
+    assert main(["report", str(h5), "--out", str(tmp_path / "p.html"), "--truth", '{"model": "toaster"}']) == 2
+    assert "--truth: " in capsys.readouterr().err and not (tmp_path / "p.html").exists()
 
 
 def test_a_study_folder_gets_its_pareto_page(tmp_path):
