@@ -81,7 +81,7 @@ def lobes(table: Any, truth: Any, readings: Any = None, theta_i_deg: Sequence[fl
         if truth is not None:
             curves["truth (the sample)"] = _mean(truth.eval(wi, wo)) * wo[:, 2]
         t_read, v_read = _plane_readings(readings, math.radians(deg))
-        fig = plt.figure(figsize=(4.2, 3.2))
+        fig = plt.figure(figsize=(3.4, 3.0))
         ax = fig.add_subplot(projection="polar")
         ax.set_theta_zero_location("N")
         ax.set_thetamin(-90)

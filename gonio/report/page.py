@@ -174,6 +174,10 @@ def write_report(path: str | os.PathLike, out: str | os.PathLike | None = None,
             raise ReportError(p, "a folder, but not a gonio study folder (no study.csv)")
         return write_study_report(pathlib.Path(p), out)
     target = out if out is not None else os.path.splitext(p)[0] + "_report.html"
+    if os.path.exists(target) and os.path.exists(p) and os.path.samefile(target, p):
+        from gonio.errors import UsageError
+
+        raise UsageError(f"--out {target}: is the file to report on; name another file")
     return write_atomic(target, build_page(p, truth))
 
 

@@ -127,6 +127,9 @@ def test_bad_truth_is_a_usage_error(demo, tmp_path, capsys):
     assert "--truth" in capsys.readouterr().err and not (tmp_path / "p.html").exists()
     assert main(["report", str(h5), "--out", str(tmp_path / "p.html"), "--truth", '{"model": "toaster"}']) == 2
     assert "--truth: " in capsys.readouterr().err and not (tmp_path / "p.html").exists()
+    size = h5.stat().st_size
+    assert main(["report", str(h5), "--out", str(h5)]) == 2  # never over the file itself
+    assert "is the file to report on" in capsys.readouterr().err and h5.stat().st_size == size
 
 
 def test_a_study_folder_gets_its_pareto_page(tmp_path):
