@@ -109,9 +109,10 @@ def build_page(path: str, truth: str | None = None) -> str:
     Raises
     ------
     ReportError
-        The file is damaged, not HDF5 or holds no table.
+        The file is missing, damaged, not HDF5 or of an unknown kind.
     UsageError
-        ``truth`` is not a sample spec.
+        ``truth`` is not a sample spec.  (A file that holds no BRDF table, such as a
+        ``retro_ndf`` campaign's, gets a page of its facts.)
     """
     from gonio.errors import UsageError
     from gonio.report import facts as facts_mod
@@ -135,7 +136,8 @@ def build_page(path: str, truth: str | None = None) -> str:
         return _page(f"gonio report: {os.path.basename(path)}",
                      [("campaign", "Campaign facts", facts_html), ("lobes", "Lobes", none),
                       ("images", "Images", none), ("renders", "Renders", none)])
-    lobes = "".join(_img(b64, "lobe") for b64 in figures.lobes(table, truth_brdf, facts.readings))
+    lobes = "".join(_img(b64, f"lobe at θi = {deg:g}°")
+                    for deg, b64 in zip(figures.THETA_I_DEG, figures.lobes(table, truth_brdf, facts.readings)))
     slices = figures.halfdiff_slices(table)
     images = (_selectable("slices", slices, "θh x θd slice at") if slices else
               f"<p class='note'>No θh x θd slice: the table's layout is "
