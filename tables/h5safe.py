@@ -272,8 +272,19 @@ def _open_cleared(path: str) -> h5py.File:
         os.remove(tmp)  # POSIX: the open file lives on until closed
 
 
+def _raise_eoa(raw: bytearray, at: int, size_o: int, file_end: int) -> None:
+    """Set the superblock's end-of-allocation address at ``raw[at:at + size_o]`` to at least
+    ``file_end`` (relative to the base address), as ``h5clear --increment`` does."""
+    eoa = int.from_bytes(raw[at:at + size_o], "little")
+    if eoa < file_end:
+        raw[at:at + size_o] = int(file_end).to_bytes(size_o, "little")
+
+
 def cleared_copy(path: str | os.PathLike, dst: str | os.PathLike) -> Superblock:
-    """Copy ``path`` to ``dst`` with the writer flags cleared (``h5clear -s``).
+    """Copy ``path`` to ``dst`` with the writer flags cleared (``h5clear -s``) and the
+    end-of-allocation address raised to the file's size (``h5clear -i``): a writer killed
+    after it wrote objects past the address its superblock last recorded leaves them
+    unreadable otherwise ("addr overflow").
 
     The v2/v3 superblock checksum is recomputed, so a plain (non-SWMR) reader opens the
     copy with HDF5's full checks.  The original is untouched.
@@ -287,15 +298,19 @@ def cleared_copy(path: str | os.PathLike, dst: str | os.PathLike) -> Superblock:
     sb = read_superblock(path)
     try:
         shutil.copyfile(path, dst)
+        size = os.path.getsize(dst)
         with open(dst, "r+b") as fh:
             fh.seek(sb.offset)
-            raw = bytearray(fh.read(max(sb.checksum_span + 4, 64)))
+            raw = bytearray(fh.read(max(sb.checksum_span + 4, 96)))
             at = sb.flags_at - sb.offset
             if sb.version >= 2:
                 raw[at] &= ~WRITER_FLAGS & 0xFF
+                _raise_eoa(raw, 12 + 2 * raw[9], raw[9], size - sb.offset)
                 raw[sb.checksum_span:sb.checksum_span + 4] = struct.pack("<I", lookup3(bytes(raw[:sb.checksum_span])))
             else:
                 raw[at:at + 4] = struct.pack("<I", sb.flags & ~WRITER_FLAGS)
+                first = 24 if sb.version == 0 else 28
+                _raise_eoa(raw, first + 2 * raw[13], raw[13], size - sb.offset)
             fh.seek(sb.offset)
             fh.write(raw)
     except OSError as exc:

@@ -220,6 +220,26 @@ def reading_error(rows: NDArray, truth: Any, reference: Any = None) -> float:
     return cosine_weighted_rel_rmse(truth.eval(wi, wo), meas["value"], wi[:, 2])
 
 
+#: Direction pairs (θ < 80°, drawn apart from any grid) at which a campaign's table is
+#: compared with its sample.
+ERROR_PAIRS = 1 << 15
+
+
+def sample_error(table: Any, truth: Any, seed: int) -> float:
+    """Cosine-weighted relative RMSE of any table against ``truth.eval`` at
+    :data:`ERROR_PAIRS` direction pairs (θ < 80°) drawn independently of its grid, tree or
+    warp (:func:`tables.metrics.sample_pairs` at ``seed``): the truth is the sample itself."""
+    from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
+
+    wi, wo = sample_pairs(ERROR_PAIRS, seed=seed)
+    return cosine_weighted_rel_rmse(truth.eval(wi, wo), table.eval(wi, wo), wi[:, 2])
+
+
+def independent_of(what: str) -> str:
+    """Where :func:`sample_error` was taken, for the summary's line."""
+    return f"at {ERROR_PAIRS} direction pairs (θ < 80°) independent of the {what}"
+
+
 def table_error(table: Table, truth: Any) -> float:
     """Cosine-weighted relative RMSE of the table's valid nodes against ``truth.eval``."""
     wi, wo = table.param.directions(table.param.node_coords())
@@ -231,6 +251,6 @@ def table_error(table: Table, truth: Any) -> float:
 
 
 __all__ = [
-    "build_plan", "dry_run", "ADAPTIVE_KINDS", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "usable", "grid_readings", "table_error",
+    "build_plan", "dry_run", "ADAPTIVE_KINDS", "sample_error", "independent_of", "ERROR_PAIRS", "symmetry_of", "table_param", "calibration_groups", "calibrated_rows", "usable", "grid_readings", "table_error",
     "reading_error", "scatter_bandwidth",
 ]

@@ -17,7 +17,7 @@
 The plan is :func:`gonio.plans.refine_plan.refine_plan`; the result, a
 :class:`tables.refined.RefinedTable`, goes to ``/refined/<table>`` with its measured and
 filled nodes marked.  When the campaign simulates its sample, the summary gives the table's
-error against the sample itself at :data:`ERROR_PAIRS` direction pairs drawn independently of
+error against the sample itself at :data:`gonio.campaign.plan.ERROR_PAIRS` direction pairs drawn independently of
 the tree (:func:`tables.metrics.sample_pairs`), beside the plan's own estimate of it.
 """
 
@@ -29,12 +29,9 @@ from typing import Any, Mapping
 from gonio.errors import CampaignError
 from gonio.plans.refine_plan import RefinedMeasured, refine_plan
 from gonio.schema import Field
-from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 from tables.refined.layout import LAYOUT_NAMES, RefinedLayout
 from tables.refined.checks import size_problem
 
-#: Direction pairs of the table's error against the sample (uniform in solid angle, θ < 80°).
-ERROR_PAIRS = 1 << 15
 REFINE_KEYS: dict[str, Field] = {
     "layout": Field(str, default="auto", choices=("auto",) + LAYOUT_NAMES, doc="coordinates of the tree"),
     "bilateral": Field(bool, default=False, doc="fold φd by mirror symmetry (layout auto, isotropic sample)"),
@@ -84,7 +81,7 @@ def build(plan: Mapping[str, Any], **opts: Any) -> Any:
 def finish_refined(summary: Any, campaign: Any, log: Any, rows: Any, ref: Any, wavelengths: Any,
                    result: Any) -> None:
     """Store the plan's table in the campaign file and fill in ``summary`` (module docstring)."""
-    from gonio.campaign.plan import reading_error
+    from gonio.campaign.plan import independent_of, reading_error, sample_error
 
     if not isinstance(result, RefinedMeasured):
         raise CampaignError("the refine plan ended without its table; nothing to store")
@@ -112,10 +109,9 @@ def finish_refined(summary: Any, campaign: Any, log: Any, rows: Any, ref: Any, w
                      f"{len(result.estimates)} rounds, stopped at {result.stopped}; estimated error "
                      f"{100 * estimate:.3f} % (target {100 * spec['plan']['target']:g} %)"] + notes
     if sample is not None:
-        wi, wo = sample_pairs(ERROR_PAIRS, seed=spec["seed"])
-        summary.error = cosine_weighted_rel_rmse(sample.eval(wi, wo), table.eval(wi, wo), wi[:, 2])
+        summary.error = sample_error(table, sample, spec["seed"])
         summary.reading_error = reading_error(rows, sample, ref)
-        summary.error_at = f"at {ERROR_PAIRS} direction pairs (θ < 80°) independent of the tree"
+        summary.error_at = independent_of("tree")
 
 
-__all__ = ["REFINE_KEYS", "layout_of", "plan_problems", "build", "finish_refined", "ERROR_PAIRS"]
+__all__ = ["REFINE_KEYS", "layout_of", "plan_problems", "build", "finish_refined"]

@@ -16,7 +16,7 @@ import numpy as np
 
 from gonio.campaign.file import Campaign
 from gonio.campaign.log import CampaignLog
-from gonio.campaign.plan import grid_readings, reading_error, table_error, usable
+from gonio.campaign.plan import grid_readings, independent_of, reading_error, sample_error, table_error, usable
 from gonio.errors import NothingMeasuredError
 from tables.store import FLAG_CALIBRATION, FLAG_RETRIED
 
@@ -42,7 +42,7 @@ class Summary:
     paused: bool = False
     filled_cells: int = 0
     group: str = "tables"  #: where the table is: /tables (grids), /warped, /ndf or /refined
-    error_at: str = "at its valid nodes"  #: where the table's error was taken
+    error_at: str = ""  #: where the table's error was taken (plan.independent_of)
     notes: list[str] = field(default_factory=list)  #: plan-specific lines (e.g. the NDF's error)
     campaign_file: str = ""  #: the campaign file (named in the resume hint)
     preview: str = ""  #: the EXR preview written, with how many of its pixels were filled
@@ -125,8 +125,11 @@ def finish(summary: Summary, campaign: Campaign, log: CampaignLog, rows: Any, re
     summary.table, summary.cells = table.name, int(np.size(table.mask))
     summary.valid_cells = int(np.count_nonzero(table.mask))
     if campaign.sample is not None:
-        summary.error = table_error(table, campaign.sample)
+        summary.error = sample_error(table, campaign.sample, spec["seed"])
+        summary.error_at = independent_of("grid")
         summary.reading_error = reading_error(rows, campaign.sample, ref)
+        summary.notes.append(f"at the nodes    table {100 * table_error(table, campaign.sample):.3f} % at its valid "
+                             f"nodes (the sample at the grid's own nodes: what gridding kept, not what queries get)")
     exr = spec["output"]["exr"]
     if exr:
         from tables.exr import export_preview

@@ -9,7 +9,7 @@ readings).  Here:
   :func:`tables.warped_fill.from_partial_readings`) to ``/warped/<table>``
   (:mod:`tables.h5warped`); ``gonio export FILE OUT.bsdf`` writes it as an RGL file;
 * the errors are taken against the sample itself: the warped table's cosine-weighted
-  relative RMSE at :data:`ERROR_PAIRS` direction pairs drawn independently of any grid
+  relative RMSE at :data:`gonio.campaign.plan.ERROR_PAIRS` direction pairs drawn independently of any grid
   (:func:`tables.metrics.sample_pairs`); the NDF's relative L2 error against a microfacet
   sample's own D (:func:`tables.retro.ndf_error`), beside the same recovery from the
   sample's exact retro-reflection (what the method's G2 ≈ G1 assumption costs) and the
@@ -26,17 +26,15 @@ from typing import Any
 
 from gonio.campaign.file import Campaign
 from gonio.campaign.log import CampaignLog
-from gonio.campaign.plan import reading_error
+from gonio.campaign.plan import independent_of, reading_error, sample_error
 from gonio.errors import CampaignError
 from gonio.plans.warped_plan import RetroMeasured, WarpedMeasured
 from sim.brdf.microfacet import Distribution
-from tables.metrics import cosine_weighted_rel_rmse, sample_pairs
 from tables.retro import RetroNDF, ndf_error, offset_bias, unique_nodes
 from tables.warped import model_ndf
 from tables.warped_fill import from_partial_readings
 
 #: Direction pairs of the warped table's error against the sample (uniform in solid angle, θ < 80°).
-ERROR_PAIRS = 1 << 15
 
 
 def ndf_report(ndf: RetroNDF, sample: Any, plan: dict) -> tuple[float | None, float | None, list[str]]:
@@ -102,10 +100,9 @@ def finish_warped(summary: Any, campaign: Campaign, log: CampaignLog, rows: Any,
     summary.cells, summary.valid_cells = int(result.up.sum()), int(table.valid.sum())
     summary.filled_cells = int(table.filled.sum())
     if sample is not None:
-        wi, wo = sample_pairs(ERROR_PAIRS, seed=spec["seed"])
-        summary.error = cosine_weighted_rel_rmse(sample.eval(wi, wo), table.eval(wi, wo), wi[:, 2])
+        summary.error = sample_error(table, sample, spec["seed"])
         summary.reading_error = reading_error(rows, sample, ref)
-        summary.error_at = f"at {ERROR_PAIRS} direction pairs (θ < 80°) independent of the warp"
+        summary.error_at = independent_of("warp")
 
 
-__all__ = ["finish_warped", "ndf_report", "ERROR_PAIRS"]
+__all__ = ["finish_warped", "ndf_report"]

@@ -16,11 +16,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-#: Direction pairs the error against the sample is taken on (tables.metrics.compare).
-ERROR_PAIRS = 1 << 14
-#: The metric the page states, by its key in :func:`tables.metrics.compare`, with its name.
+from gonio.campaign.plan import ERROR_PAIRS
+
+#: The metric the page states: the one ``gonio run`` prints (:func:`gonio.campaign.plan.sample_error`).
 METRIC = ("cos_rel_rmse", "cosine-weighted relative RMSE of f_r over θ < 80° (Ngan et al. 2005), "
-          f"{ERROR_PAIRS} direction pairs drawn independently of the grid (tables.metrics.compare)")
+          f"{ERROR_PAIRS} direction pairs drawn independently of the grid, as gonio run prints it")
 
 
 @dataclass
@@ -171,9 +171,9 @@ def load(path: str, truth: str | None = None) -> Facts:
             raise
         facts.truth_label = "--truth " + json.dumps(sample, sort_keys=True) if truth else \
             "the campaign's sample " + json.dumps(sample, sort_keys=True)
-        from tables.metrics import compare
+        from gonio.campaign.plan import sample_error
 
-        err = compare(facts.truth, table, n=ERROR_PAIRS, albedo=False)[METRIC[0]]
+        err = sample_error(table, facts.truth, int((logged or {}).get("seed", 0)))
         facts.rows.append(("error vs sample", f"{100 * err:.3f} % ({METRIC[1]})"))
     else:
         facts.rows.append(("error vs sample", "not known: the file names no sample (give --truth SPEC)"))

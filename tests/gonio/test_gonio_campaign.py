@@ -104,8 +104,13 @@ def test_isotropic_ggx_conductor_error_within_noise_and_resolution(ggx_run):
     table = tables.open(campaign.output)["measured"]
     assert summary.valid_cells == summary.readings - summary.blind.get("refused", 0)
     assert np.allclose(table.eval(wi, wo), meas["value"], rtol=1e-7, atol=0)  # stored as float32
-    # (the summary's error is of the float32 table: its rounding moves it by at most 2^-24)
-    assert summary.error == pytest.approx(cosine_weighted_rel_rmse(f, meas["value"], wi[:, 2]), rel=1e-6, abs=1e-7)
+    # the summary's error is against the sample at pairs drawn apart from the grid; at the
+    # nodes (a labelled note) it is the readings' own, up to the float32 table's rounding
+    from gonio.campaign.plan import sample_error
+
+    assert summary.error == sample_error(table, truth, campaign.spec["seed"])
+    at_nodes = cosine_weighted_rel_rmse(f, meas["value"], wi[:, 2])
+    assert any(line.startswith("at the nodes") and f"{100 * at_nodes:.3f} %" in line for line in summary.notes)
 
 
 def _reference(campaign):
