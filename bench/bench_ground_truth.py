@@ -48,23 +48,13 @@ def make(model: str, rays: int, incidence_nodes: int | None = None):
     return Microsurface(**SURFACE, rays=rays, incidence_nodes=incidence_nodes)
 
 
-def walk_part(sample, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """The Monte Carlo part of f_r: all of it for the microsurface; for the pearlescent walk,
-    f_r without the top coat's own reflection, which both models compute in closed form."""
-    if not hasattr(sample, "_walk_rows"):
-        return sample.eval(wi, wo)
-    out = np.empty((wi.shape[0], sample.channels))
-    sample._walk_rows(wi, wo, out, False)
-    return out
-
-
 def cell_noise(sample, table: tables.Table) -> float:
     """Cosine-weighted relative standard error over the table's valid cells, against the
-    Monte Carlo part of the value (:func:`walk_part`)."""
+    Monte Carlo part of the value (``BeamSample.traced``: for the pearlescent walk, without the top coat's own closed-form reflection)."""
     wi, wo = table.param.directions(table.param.node_coords())
     wi, wo = wi.reshape(-1, 3), wo.reshape(-1, 3)
     valid = table.mask.reshape(-1)
-    f = walk_part(sample, wi[valid], wo[valid])
+    f = sample.traced(wi[valid], wo[valid])
     sigma = sample.grid.noise(wi[valid], wo[valid])
     cos = wi[valid, 2:3]
     return float(np.sqrt(np.sum(sigma**2 * cos) / np.sum(f**2 * cos)))
@@ -94,8 +84,8 @@ def main() -> None:
         per_beam = (time.perf_counter() - start) / 50
         f_direct = np.concatenate([f_direct, direct.eval(wi[50:], wo[50:])])
         err = cosine_weighted_rel_rmse(f_direct, table.eval(wi, wo), wi[:, 2])
-        if hasattr(sample, "_walk_rows"):  # the top coat's closed-form part is common to both: leave it out
-            top = f_direct - walk_part(direct, wi, wo)
+        top = f_direct - direct.traced(wi, wo)  # a closed-form part both share (the pearlescent top coat), else 0
+        if np.any(top):
             err = cosine_weighted_rel_rmse(f_direct - top, table.eval(wi, wo) - top, wi[:, 2])
         nodes = int(np.prod(table.param.shape))
         print(f"| {rays:,} | {sample.grid.beams} | {beams_s:.0f} | {table_s:.1f} | {100 * noise:.2f} % | "

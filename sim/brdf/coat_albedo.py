@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.brdf.distributions import GGX, ggx_visible_normal, smith_lambda
 from sim.fresnel import dielectric_scalar
 from sim.numerics import JIT, njit, prange
 
@@ -41,50 +42,22 @@ COS_NODES, CRITICAL_NODES = 65, 24
 PHI_NODES = 5
 
 
-@njit(inline="always", **JIT)
-def _lambda(wx: float, wy: float, wz: float, ax: float, ay: float) -> float:
-    """Smith Λ of GGX for a direction above the horizon (Heitz 2014, Eq. 86)."""
-    a2 = (ax * wx) ** 2 + (ay * wy) ** 2
-    return 0.5 * (math.sqrt(1.0 + a2 / (wz * wz)) - 1.0)
-
-
 @njit(parallel=True, **JIT)
 def _albedo_rows(wi, ax, ay, eta, side, out):
-    """Midpoint-rule E over a side × side grid of visible normals (Heitz 2018, Listing 1),
-    for each row of ``wi`` (N, 3) into ``out`` (N,)."""
+    """Midpoint-rule E over a side × side grid of the unit square mapped to visible normals
+    (:func:`sim.brdf.distributions.ggx_visible_normal`), for each row of ``wi`` (N, 3)."""
     for n in prange(wi.shape[0]):
         ix, iy, iz = wi[n, 0], wi[n, 1], wi[n, 2]
-        vx, vy, vz = ax * ix, ay * iy, iz
-        norm = math.sqrt(vx * vx + vy * vy + vz * vz)
-        vx, vy, vz = vx / norm, vy / norm, vz / norm
-        lensq = vx * vx + vy * vy
-        if lensq > 0.0:
-            inv = 1.0 / math.sqrt(lensq)
-            t1x, t1y, t1z = -vy * inv, vx * inv, 0.0
-        else:
-            t1x, t1y, t1z = 1.0, 0.0, 0.0
-        t2x, t2y, t2z = vy * t1z - vz * t1y, vz * t1x - vx * t1z, vx * t1y - vy * t1x
-        lam_i = _lambda(ix, iy, iz, ax, ay)
-        s = 0.5 * (1.0 + vz)
+        lam_i = smith_lambda(GGX, ix, iy, iz, ax, ay)
         total = 0.0
         for a in range(side):
-            r = math.sqrt((a + 0.5) / side)
             for b in range(side):
-                phi = 2.0 * math.pi * (b + 0.5) / side
-                p1, p2 = r * math.cos(phi), r * math.sin(phi)
-                p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
-                p3 = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
-                nx = ax * (p1 * t1x + p2 * t2x + p3 * vx)
-                ny = ay * (p1 * t1y + p2 * t2y + p3 * vy)
-                nz = max(p1 * t1z + p2 * t2z + p3 * vz, 1e-300)
-                hn = math.sqrt(nx * nx + ny * ny + nz * nz)
-                hx, hy, hz = nx / hn, ny / hn, nz / hn
+                hx, hy, hz = ggx_visible_normal(ix, iy, iz, ax, ay, (a + 0.5) / side, (b + 0.5) / side)
                 c = ix * hx + iy * hy + iz * hz
                 oz = 2.0 * c * hz - iz
                 if oz <= 0.0 or c <= 0.0:
                     continue
-                ox, oy = 2.0 * c * hx - ix, 2.0 * c * hy - iy
-                lam_o = _lambda(ox, oy, oz, ax, ay)
+                lam_o = smith_lambda(GGX, 2.0 * c * hx - ix, 2.0 * c * hy - iy, oz, ax, ay)
                 rs, rp = dielectric_scalar(min(c, 1.0), eta)
                 total += 0.5 * (rs + rp) * (1.0 + lam_i) / (1.0 + lam_i + lam_o)
         out[n] = total / (side * side)

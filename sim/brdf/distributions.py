@@ -88,6 +88,33 @@ def smith_lambda(kind: int, wx: float, wy: float, wz: float, px: float, py: floa
 
 
 @njit(inline="always", **JIT)
+def ggx_visible_normal(vx: float, vy: float, vz: float, ax: float, ay: float, u1: float, u2: float) -> tuple:
+    """The GGX normal that the point (u1, u2) of the unit square maps to among the visible
+    normals of the direction v (vz > 0): E. Heitz, "Sampling the GGX Distribution of Visible
+    Normals", JCGT 7(4), 2018, Listing 1 (uniform (u1, u2) give the VNDF D_v(h))."""
+    hx, hy, hz = ax * vx, ay * vy, vz
+    n = math.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx / n, hy / n, hz / n
+    lensq = hx * hx + hy * hy
+    if lensq > 0.0:
+        inv = 1.0 / math.sqrt(lensq)
+        t1x, t1y = -hy * inv, hx * inv
+    else:
+        t1x, t1y = 1.0, 0.0
+    t2x, t2y, t2z = -hz * t1y, hz * t1x, hx * t1y - hy * t1x
+    r, phi = math.sqrt(u1), 2.0 * math.pi * u2
+    p1, p2 = r * math.cos(phi), r * math.sin(phi)
+    s = 0.5 * (1.0 + hz)
+    p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
+    p3 = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
+    nx = ax * (p1 * t1x + p2 * t2x + p3 * hx)
+    ny = ay * (p1 * t1y + p2 * t2y + p3 * hy)
+    nz = max(p2 * t2z + p3 * hz, 1e-300)
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx / n, ny / n, nz / n
+
+
+@njit(inline="always", **JIT)
 def masking_over_cosines(
     mask: int, kind: int,
     ix: float, iy: float, iz: float, ox: float, oy: float, oz: float,

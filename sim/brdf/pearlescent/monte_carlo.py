@@ -31,7 +31,8 @@ Pseudorandom Number Generators", OOPSLA 2014) keyed by (seed, ray), so a beam is
 for every thread count and the same ray numbers serve every incidence (smooth in ωi).
 f_r is estimated from the exits with :func:`sim.microsurface.kernel_estimate` (a von
 Mises-Fisher kernel), as :class:`sim.brdf.microsurface.Microsurface` does, with its
-standard error (:meth:`PearlescentMC.noise`, from the sum of squared terms); with
+standard error (:meth:`PearlescentMC.noise`, from the sum of squared terms;
+:class:`sim.brdf.beams.BeamSample`, shared with the microsurface); with
 ``incidence_nodes`` every query is answered from one beam per θi node
 (:class:`sim.brdf.beam_grid.BeamGrid`).  The
 estimate conserves energy exactly for one channel and in expectation for several (the
@@ -42,27 +43,20 @@ noise, so ``is_reciprocal`` is False.
 from __future__ import annotations
 
 import math
-import threading
-from collections import OrderedDict
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.brdf.base import BRDF, scalar_param
-from sim.brdf.beam_grid import BeamGrid
+from sim.brdf.beams import BeamSample, checked_count
+from sim.brdf.distributions import ggx_visible_normal
 from sim.brdf.lambertian import Lambertian
 from sim.brdf.layered import Layered
 from sim.brdf.pearlescent.params import Layer
-from sim.errors import ParameterError
 from sim.fresnel import dielectric_scalar
-from sim.microsurface import bin_directions, kernel_estimate
 from sim.numerics import JIT, njit, prange
 
 #: Events (null collisions included) a ray may take before it counts as lost.
 MAX_EVENTS = 1 << 16
-#: Incidences whose beams are kept.
-CACHED_BEAMS = 8
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _INV_2_53 = 1.0 / 9007199254740992.0
 
@@ -80,31 +74,6 @@ def _uniform(state):
     """(next state, a uniform in [0, 1)): SplitMix64."""
     state = state + _GOLDEN
     return state, float(_mix(state) >> np.uint64(11)) * _INV_2_53
-
-
-@njit(inline="always", **JIT)
-def _ggx_visible_normal(vx, vy, vz, alpha, u1, u2):
-    """A GGX normal drawn from the visible normals of v (vz > 0), Heitz 2018, Listing 1."""
-    hx, hy, hz = alpha * vx, alpha * vy, vz
-    n = math.sqrt(hx * hx + hy * hy + hz * hz)
-    hx, hy, hz = hx / n, hy / n, hz / n
-    lensq = hx * hx + hy * hy
-    if lensq > 0.0:
-        inv = 1.0 / math.sqrt(lensq)
-        t1x, t1y = -hy * inv, hx * inv
-    else:
-        t1x, t1y = 1.0, 0.0
-    t2x, t2y, t2z = -hz * t1y, hz * t1x, hx * t1y - hy * t1x
-    r, phi = math.sqrt(u1), 2.0 * math.pi * u2
-    p1, p2 = r * math.cos(phi), r * math.sin(phi)
-    s = 0.5 * (1.0 + hz)
-    p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
-    p3 = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
-    nx = alpha * (p1 * t1x + p2 * t2x + p3 * hx)
-    ny = alpha * (p1 * t1y + p2 * t2y + p3 * hy)
-    nz = max(p2 * t2z + p3 * hz, 1e-300)
-    n = math.sqrt(nx * nx + ny * ny + nz * nz)
-    return nx / n, ny / n, nz / n
 
 
 @njit(inline="always", **JIT)
@@ -152,7 +121,7 @@ def trace_layer(wi, seed, eta, alpha_top, rho_a, depth_um, sigma_a, albedo, alph
         out_dirs[r, 0], out_dirs[r, 1], out_dirs[r, 2] = 0.0, 0.0, 1.0
         state, u1 = _uniform(state)
         state, u2 = _uniform(state)
-        hx, hy, hz = _ggx_visible_normal(wi[0], wi[1], wi[2], alpha_top, u1, u2)
+        hx, hy, hz = ggx_visible_normal(wi[0], wi[1], wi[2], alpha_top, alpha_top, u1, u2)
         c = wi[0] * hx + wi[1] * hy + wi[2] * hz
         rs, rp = dielectric_scalar(c, eta)
         cos_t = math.sqrt(max(0.0, 1.0 - (1.0 - c * c) / (eta * eta)))
@@ -237,7 +206,7 @@ def trace_layer(wi, seed, eta, alpha_top, rho_a, depth_um, sigma_a, albedo, alph
             depth = 0.0  # the top, from below
             state, u1 = _uniform(state)
             state, u2 = _uniform(state)
-            hx, hy, hz = _ggx_visible_normal(dx, dy, dz, alpha_top, u1, u2)
+            hx, hy, hz = ggx_visible_normal(dx, dy, dz, alpha_top, alpha_top, u1, u2)
             c = dx * hx + dy * hy + dz * hz
             rs, rp = dielectric_scalar(c, 1.0 / eta)
             state, u = _uniform(state)
@@ -264,18 +233,7 @@ def trace_layer(wi, seed, eta, alpha_top, rho_a, depth_um, sigma_a, albedo, alph
     return lost.sum()
 
 
-class Beam(NamedTuple):
-    """One traced beam: exits sorted for :func:`sim.microsurface.kernel_estimate` (``dirs``
-    (M, 3), ``weights`` (M, C), ``starts``, ``grid``) and the number of lost rays."""
-
-    dirs: NDArray
-    weights: NDArray
-    starts: NDArray
-    grid: int
-    lost: int
-
-
-class PearlescentMC(BRDF):
+class PearlescentMC(BeamSample):
     """Monte Carlo ground truth of :class:`.fast.Pearlescent` (module docstring).
 
     Parameters
@@ -298,22 +256,17 @@ class PearlescentMC(BRDF):
     -----
     ``eval`` is f_top (the top interface's reflection, closed form) plus the kernel
     estimate of everything that entered; :meth:`noise` its standard error.  Incidences
-    are traced once each and cached (:data:`CACHED_BEAMS`).
+    are traced once each and cached (:data:`sim.brdf.beams.CACHED_BEAMS`);
+    :meth:`traced` is the walk's part alone.
     """
 
     is_isotropic = True
-    is_reciprocal = False
 
     def __init__(self, layer: Layer | None = None, rays: int = 1 << 18, seed: int = 0, kernel_deg: float = 2.0,
                  incidence_nodes: int | None = None, **params: object) -> None:
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ParameterError(f"seed must be a non-negative integer; got {seed!r}")
-        if isinstance(rays, bool) or not isinstance(rays, (int, np.integer)) or not 256 <= rays <= 1 << 24:
-            raise ParameterError(f"rays must be an integer in [256, {1 << 24}]; got {rays!r}")
+        self.seed = checked_count("seed", seed, 0)
+        self._init_beams(rays, kernel_deg, incidence_nodes)
         self.layer = layer if layer is not None else Layer(**params)
-        self.rays, self.seed = int(rays), int(seed)
-        self.kernel_deg = scalar_param("kernel_deg", kernel_deg, 0.1, 30.0)
-        self.kappa = 1.0 / math.radians(self.kernel_deg) ** 2
         self.channels = self.layer.channels
         self.wavelengths_nm = self.layer.wavelengths_nm
         # One channel: every weight is a product of R + T, albedos and absorptions, at most 1,
@@ -321,81 +274,28 @@ class PearlescentMC(BRDF):
         # so a beam's albedo exceeds 1 by its noise (it conserves energy in expectation).
         self.conserves_energy = self.channels == 1
         self.coat = Layered(Lambertian(1.0), self.layer.binder_index, self.layer.top_roughness)
-        self._beams: OrderedDict[bytes, Beam] = OrderedDict()
-        self._lock = threading.Lock()
-        self.grid = None if incidence_nodes is None else BeamGrid(self, incidence_nodes)
 
     def __repr__(self) -> str:
         nodes = "" if self.grid is None else f", incidence_nodes={self.grid.beams}"
         return (f"PearlescentMC(rays={self.rays}, seed={self.seed}, kernel_deg={self.kernel_deg:g}{nodes}, "
                 f"layer={self.layer!r})")
 
-    def beam(self, wi: NDArray) -> Beam:
-        """The traced beam from the unit direction ``wi`` (3,) above the horizon, cached."""
-        key = np.ascontiguousarray(wi, dtype=np.float64).tobytes()
-        with self._lock:
-            if key in self._beams:
-                self._beams.move_to_end(key)
-                return self._beams[key]
+    def _trace(self, wi: NDArray) -> tuple[NDArray, NDArray, int]:
+        """The walk's beam from ``wi`` (module docstring)."""
         lay = self.layer
         dirs, weights = np.empty((self.rays, 3)), np.empty((self.rays, self.channels))
-        lost = int(trace_layer(np.frombuffer(key), self.seed, lay.binder_index, lay.top_roughness,
+        lost = int(trace_layer(wi, self.seed, lay.binder_index, lay.top_roughness,
                                lay.density / (lay.platelet_nm * 1e-3), lay.thickness_um,
                                lay.binder_absorption / lay.thickness_um, lay.albedo, lay.normal_deviation,
                                lay.roughness, lay.tables["R"], lay.tables["T"], dirs, weights))
-        beam = Beam(*bin_directions(dirs, weights, self.kappa), lost)
-        with self._lock:
-            self._beams[key] = beam
-            while len(self._beams) > CACHED_BEAMS:
-                self._beams.popitem(last=False)
-        return beam
-
-    def estimate(self, wi: NDArray, wo: NDArray) -> tuple[NDArray, NDArray]:
-        """The walk's part of f_r (1/sr, the top's own reflection left out) and its standard
-        error, both (M, C), at exits ``wo`` (M, 3) from the beam of the one incidence ``wi``
-        (3,) above the horizon (the interface :class:`sim.brdf.beam_grid.BeamGrid` reads)."""
-        b = self.beam(wi)
-        values, squares = np.empty((wo.shape[0], self.channels)), np.empty((wo.shape[0], self.channels))
-        kernel_estimate(b.dirs, b.weights, b.starts, b.grid, self.rays, np.ascontiguousarray(wo, dtype=np.float64),
-                        self.kappa, values, squares)
-        return values, np.sqrt(squares)
-
-    def _walk_rows(self, wi: NDArray, wo: NDArray, out: NDArray, noise: bool) -> None:
-        """The walk's estimate (or its standard error) at rows (M, 3) into ``out`` (M, C)."""
-        if self.grid is not None:
-            if noise:
-                out[...] = self.grid.noise(wi, wo)
-            else:
-                self.grid.eval_rows(wi, wo, out)
-            return
-        out[...] = 0.0
-        up = (wi[:, 2] > 0.0) & (wo[:, 2] > 0.0)
-        if not np.any(up):
-            return
-        incidences, which = np.unique(wi[up], axis=0, return_inverse=True)
-        which = which.reshape(-1)
-        rows = np.flatnonzero(up)
-        for k, incidence in enumerate(incidences):  # one beam per distinct incidence
-            mine = rows[which == k]
-            out[mine] = self.estimate(incidence, wo[mine])[1 if noise else 0]
+        return dirs, weights, lost
 
     def _eval_rows(self, wi: NDArray, wo: NDArray, out: NDArray) -> None:
+        """The top's own reflection (closed form) plus the traced rest."""
         top = np.empty((wi.shape[0], 1))
         self.coat.coat._eval_rows(wi, wo, top)
-        self._walk_rows(wi, wo, out, noise=False)
+        self._traced_rows(wi, wo, out)
         out += top
 
-    def noise(self, wi: NDArray, wo: NDArray) -> NDArray[np.float64]:
-        """Standard error of :meth:`eval` (1/sr), ``(..., 3), (..., 3) -> (..., C)``: the
-        kernel estimate's spread over the rays (:func:`sim.microsurface.kernel_estimate`)."""
-        from sim.brdf.base import as_directions, eval_pairs
 
-        return eval_pairs(lambda a, b, out: self._walk_rows(a, b, out, noise=True),
-                          as_directions(wi, "wi"), as_directions(wo, "wo"), self.channels)
-
-    def lost_fraction(self, wi: NDArray) -> float:
-        """The fraction of the beam from ``wi`` (3,) that was lost (neither absorbed nor out)."""
-        return self.beam(np.asarray(wi, dtype=np.float64)).lost / self.rays
-
-
-__all__ = ["PearlescentMC", "trace_layer", "Beam", "MAX_EVENTS"]
+__all__ = ["PearlescentMC", "trace_layer", "MAX_EVENTS"]
