@@ -11,12 +11,26 @@ the dataset's precision (float32 or float64; other float datasets as float64) un
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tables.precision import kept_dtype, value_dtype
+
+
+def _sub_axis(a0: Any, i0: int, i1: int, rows: NDArray) -> tuple[Any, NDArray, list[int]]:
+    """A 1- or 2-node axis-0 standing in for the slabs (i0, i1), with rewrapped queries."""
+    from tables.param import Axis
+
+    rows = rows.copy()
+    if i0 == i1:
+        return Axis(a0.name, a0.nodes[i0:i0 + 1]), rows, [i0]
+    lo = a0.nodes[i0]
+    hi = a0.nodes[i1] if i1 > i0 else a0.nodes[0] + a0.period
+    if a0.period > 0.0:
+        rows[:, 0] = lo + np.mod(rows[:, 0] - lo, a0.period)
+    return Axis(a0.name, np.array([lo, hi])), rows, [i0, i1]
 
 
 class LazyGrid:
@@ -87,6 +101,32 @@ class LazyGrid:
         for k, i in enumerate(indices):
             out[k] = self._slab(int(i))
         return out
+
+    def slab_groups(self, axis0: Any, rows: NDArray) -> Iterator[tuple[NDArray, Any, NDArray, list[int], NDArray]]:
+        """The queries ``rows`` (M, D) grouped by the pair of axis-0 slabs each falls between.
+
+        Yields ``(sel, sub_axis, sub_rows, slabs, values)``: the rows of the group, a 1- or
+        2-node axis-0 standing in for its slabs, the group's queries (rewrapped on a periodic
+        axis), the slab indices and their values.  The groups come from one stable counting
+        sort of the pair's key; the values are read into one reused buffer (valid until the
+        next group), so a batch costs the slabs it reads plus an in-memory lookup.
+        """
+        from tables.interpolate import locate_axis
+
+        if rows.shape[0] == 0:
+            return
+        i0s, i1s, _ = locate_axis(axis0, rows[:, 0])
+        n0 = axis0.size
+        key = i0s.astype(np.int64) * n0 + i1s
+        key = key.astype(np.int16 if n0 * n0 < 2**15 else np.int64)  # small keys: numpy's radix sort
+        order = np.argsort(key, kind="stable")
+        buffer = None
+        for sel in np.split(order, np.flatnonzero(np.diff(key[order])) + 1):
+            i0, i1 = divmod(int(key[sel[0]]), n0)
+            sub_axis, sub_rows, slabs = _sub_axis(axis0, i0, i1, rows[sel])
+            if buffer is None or buffer.shape[0] != len(slabs):
+                buffer = np.empty((len(slabs),) + self.shape[1:], dtype=self.dtype)
+            yield sel, sub_axis, sub_rows, slabs, self.read_slabs(slabs, out=buffer)
 
     def read_cells(self, flat: NDArray[np.int64]) -> NDArray[np.floating]:
         """Values (n, C) at flat cell indices of the grid."""

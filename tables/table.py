@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim.brdf.base import BRDF, as_directions
 from tables.errors import GridError
 from tables.interpolate import (
-    METHODS, interpolate_cubic, interpolate_flat, locate_axis, nearest_valid_index, pack_axes,
+    METHODS, interpolate_cubic, interpolate_flat, nearest_valid_index, pack_axes,
 )
 from tables.param import Parameterization
 from tables.precision import DEFAULT_DTYPE, kept_dtype, value_dtype
@@ -224,48 +224,16 @@ class Table(BRDF):
             interpolate_flat(grid, flat, fmask, rows, method, out)
 
     def _lookup_lazy(self, rows, method, out) -> None:
-        """Group queries by their bracketing axis-0 slabs; read only those slabs.
-
-        Groups come from one stable counting sort of the slab pair's key, and every group's
-        two slabs are copied into one reused buffer, so a batch costs the slabs it reads
-        plus an in-memory lookup."""
-        if rows.shape[0] == 0:
-            return
+        """Interpolate from the slabs each group of queries falls between
+        (:meth:`tables.lazy.LazyGrid.slab_groups`), one group at a time."""
         if method == "cubic":
             raise GridError("cubic interpolation needs the whole table in memory; open it with "
                             "tables.open(path, lazy=False) or query it with method='linear'")
-        a0 = self.param.axes[0]
-        i0s, i1s, _ = locate_axis(a0, rows[:, 0])
-        n0 = a0.size
-        key = i0s.astype(np.int64) * n0 + i1s
-        key = key.astype(np.int16 if n0 * n0 < 2**15 else np.int64)  # small keys: numpy's radix sort
-        order = np.argsort(key, kind="stable")
-        bounds = np.flatnonzero(np.diff(key[order])) + 1
-        buffer = None
-        for sel in np.split(order, bounds):
-            i0, i1 = divmod(int(key[sel[0]]), n0)
-            sub_axes, sub_rows, idx = self._sub_axes(a0, i0, i1, rows[sel])
-            if buffer is None or buffer.shape[0] != len(idx):
-                buffer = np.empty((len(idx),) + tuple(self.values.shape[1:]), dtype=self.values.dtype)
-            vals = self.values.read_slabs(idx, out=buffer)
-            sub_param_axes = (sub_axes,) + tuple(self.param.axes[1:])
+        rest = tuple(self.param.axes[1:])
+        for sel, sub_axis, sub_rows, idx, vals in self.values.slab_groups(self.param.axes[0], rows):
             sub_out = np.empty((sel.size, self.channels))
-            self._lookup_dense(vals, self.mask[idx], pack_axes(sub_param_axes), sub_rows, method, sub_out)
+            self._lookup_dense(vals, self.mask[idx], pack_axes((sub_axis,) + rest), sub_rows, method, sub_out)
             out[sel] = sub_out
-
-    @staticmethod
-    def _sub_axes(a0, i0, i1, rows):
-        """A 1- or 2-node axis-0 standing in for the slabs (i0, i1), with rewrapped queries."""
-        from tables.param import Axis
-
-        rows = rows.copy()
-        if i0 == i1:
-            return Axis(a0.name, a0.nodes[i0:i0 + 1]), rows, [i0]
-        lo = a0.nodes[i0]
-        hi = a0.nodes[i1] if i1 > i0 else a0.nodes[0] + a0.period
-        if a0.period > 0.0:
-            rows[:, 0] = lo + np.mod(rows[:, 0] - lo, a0.period)
-        return Axis(a0.name, np.array([lo, hi])), rows, [i0, i1]
 
     def nearest_valid_cells(self) -> NDArray[np.int64]:
         """For every cell (flat index), the flat index of the nearest valid one (computed once)."""
